@@ -1,9 +1,11 @@
 """`ncpost demo`: the whole loop on a simulated grinder, no hardware, nothing to prepare.
 
 The simulated grinder grinds part k with the program that is in the job folder at that moment
-and hands the part's size to the gauge emulator, which sends it over a pseudo-terminal like the
-real counter. `ncpost serve` (a real subprocess, the shop-floor code) reads the gauge, decides,
-and drops the next program. The grinder and the service share nothing but the files.
+and hands the part to the gauge emulator, which sends it over a pseudo-terminal like the real
+counter: its size plus the scenario's gauge error (a chip on the part) first, its true size when
+the service asks for a re-measure. `ncpost serve` (a real subprocess, the shop-floor code) reads
+the gauge, decides, and drops the next program. The grinder and the service share nothing but
+the files.
 """
 
 from __future__ import annotations
@@ -20,7 +22,6 @@ import time
 import tomllib
 from collections import deque
 from dataclasses import dataclass, replace
-from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
@@ -150,10 +151,10 @@ class Demo:
         return path
 
     def run(self, progress: Any = None) -> DemoResult:
-        from ncpost.gauge.emulator import Emulator
+        from ncpost.gauge.emulator import Emulator, Part
         from ncpost.gcode import program_filename
 
-        values: queue.Queue[Decimal] = queue.Queue()
+        values: queue.Queue[Part] = queue.Queue()
         program = self.folder / "jobs" / program_filename(self.profile)
         grinder = SimulatedGrinder(self.profile, self.master, program, self.series,
                                    self.noise, self.seed, self.gain)
@@ -169,7 +170,8 @@ class Demo:
              "--port", port], stdout=log, stderr=subprocess.STDOUT)
         try:
             n, q = len(self.series), self.queue
-            in_queue: deque[Decimal] = deque()  # ground, not yet at the gauge
+            in_queue: deque[Part] = deque()  # ground, not yet at the gauge
+            ground: list[float] = []  # what each part really is, whatever the gauge read
             for index in range(n):
                 self._check_alive(service)
                 part = index + 1
@@ -177,13 +179,19 @@ class Demo:
                 text = (grinder.master_text if part <= q + 1
                         else grinder.wait_for_program(part, timeout=30.0))
                 time.sleep(self.cycle)
-                in_queue.append(grinder.grind(index, text))
+                size = grinder.grind(index, text)
+                ground.append(float(size))
+                in_queue.append(Part.of(size, grinder.real.gauge_error[index]))
                 if len(in_queue) > q:
                     values.put(in_queue.popleft())
                 if progress is not None:
                     progress(part, n)
-            while in_queue:
-                values.put(in_queue.popleft())
+            # the last q parts, one by one as in the loop: each only once the one before it is
+            # decided (its program dropped), so a re-measure never meets the next part's line
+            for part, reading in enumerate(in_queue, start=n - len(in_queue) + 1):
+                if part > 1:
+                    self._wait_decided(program, part + q, service)
+                values.put(reading)
             self._wait_decided(program, n + 1 + q, service)
         finally:
             if service.poll() is None:
@@ -196,7 +204,7 @@ class Demo:
             gauge_thread.join(timeout=5)
             emulator.close()
             log.close()
-        return self._result()
+        return self._result(ground)
 
     def _check_alive(self, service: subprocess.Popen) -> None:
         if service.poll() is not None:
@@ -204,6 +212,7 @@ class Demo:
             raise RuntimeError(f"ncpost serve stopped (exit {service.returncode}):\n{tail}")
 
     def _wait_decided(self, program: Path, part: int, service: subprocess.Popen) -> None:
+        """Until the service has dropped the program for `part`."""
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
             self._check_alive(service)
@@ -213,9 +222,11 @@ class Demo:
             except FileNotFoundError:
                 pass
             time.sleep(0.01)
-        raise TimeoutError("the service did not decide on the last part in time")
+        raise TimeoutError(f"the service did not drop the program for part {part} in time")
 
-    def _result(self) -> DemoResult:
+    def _result(self, ground: list[float]) -> DemoResult:
+        """The summary of the parts as they really are (as the replay counts), the chart of what
+        the service saw (a first reading off by a chip stays there unless it was re-measured)."""
         from ncpost.report import run_from_state
 
         run = replace(run_from_state(self.folder / "state", self.profile),
@@ -224,12 +235,12 @@ class Demo:
         p = self.profile.process
         real = load_series(self.folder / "state" / UNCOMPENSATED_FILE)
         without = capability(real.dimension, p.desired, p.tolerance)
-        with_comp = capability(run.measured, p.desired, p.tolerance)
+        with_comp = capability(ground, p.desired, p.tolerance)
         write_report(run, self.chart)
         after = None
-        if len(run.measured) > 1:
+        if len(ground) > 1:
             after = (capability(real.dimension[1:], p.desired, p.tolerance).max_abs_error,
-                     capability(run.measured[1:], p.desired, p.tolerance).max_abs_error)
+                     capability(ground[1:], p.desired, p.tolerance).max_abs_error)
         return DemoResult(without, with_comp, self.chart.resolve(), self.folder, self.law,
                           self.scenario, self.gain, self.queue, after)
 

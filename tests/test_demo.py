@@ -2,40 +2,90 @@
 
 import csv
 import json
+import shutil
+from decimal import Decimal
+
+import pytest
 
 from ncpost.capability import capability
+from ncpost.demo import scenario_path
 from ncpost.grinder import with_noise
 from ncpost.series import load_series, write_series
-from tests.conftest import DATA, run_ncpost
+from tests.conftest import run_ncpost
 from tests.test_report import png_size
 
 
-def test_demo_summary_equals_replay_with_the_same_noise(tmp_path):
+def history(state) -> list[dict]:
+    proc = run_ncpost("history", "--state", state, "--json")
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout)
+
+
+# (scenario, law, parts, the parts the law re-measures, in tolerance); the gauge_outliers parts
+# 2, 13 and 18 read 21.9, 16.0 and 11.5 um high the first time (a chip on the part): the paper's
+# law learns from them (17 of 20 good, one fewer than with no compensation), robust re-measures
+CASES = [("table2", "smtilc", 14, [], 13),
+         ("gauge_outliers", "robust", 20, [2, 13, 18], 20),
+         ("gauge_outliers", "smtilc", 20, [], 17)]
+
+
+@pytest.mark.parametrize(("scenario", "law", "parts", "remeasured", "good"), CASES)
+def test_demo_equals_a_replay_of_the_same_series_with_the_same_noise(
+        tmp_path, scenario, law, parts, remeasured, good):
+    """Part for part: the same sizes, decisions and compensations, and where the replay asks
+    for a re-measure, the service got the gauge's second reading (the true size) over the pty."""
     chart = tmp_path / "chart.png"
-    proc = run_ncpost("demo", "--parts", "14", "--noise", "0.001", "--seed", "7",
-                      "--speed", "4", "--chart", chart, "--json", timeout=120)
+    proc = run_ncpost("demo", "--scenario", scenario, "--law", law, "--parts", parts,
+                      "--noise", "0.001", "--seed", "7", "--speed", "4", "--chart", chart,
+                      "--keep", "--json", timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]
     demo = json.loads(proc.stdout)
+    try:
+        decisions = history(f"{demo['folder']}/state")
+    finally:
+        shutil.rmtree(demo["folder"], ignore_errors=True)
     assert png_size(chart.read_bytes()) == (1000, 600)
 
-    noisy = with_noise(load_series(DATA / "table2_baseline.csv").head(14), 0.001, 7)
+    clean = load_series(scenario_path(scenario)).head(parts)
+    noisy = with_noise(clean, 0.001, 7)
     series = tmp_path / "noisy.csv"
     write_series(series, noisy)
-    replay = json.loads(run_ncpost("replay", series, "--law", "smtilc", "--json").stdout)
-    rows = tmp_path / "replay.csv"
-    assert run_ncpost("replay", series, "--law", "smtilc", "-o", rows).returncode == 0
-    dims = [float(r["dimension"]) for r in csv.DictReader(rows.open())]
+    replay = json.loads(run_ncpost("replay", series, "--law", law, "--json").stdout)
+    out = tmp_path / "replay.csv"
+    assert run_ncpost("replay", series, "--law", law, "-o", out).returncode == 0
+    rows = list(csv.DictReader(out.open()))
+    dims = [float(r["dimension"]) for r in rows]
 
     with_comp = demo["with"]
-    assert with_comp["parts"] == replay["parts"] == 14
-    assert with_comp["in_tolerance"] == replay["in_tolerance"]
+    assert with_comp["parts"] == replay["parts"] == parts
+    assert with_comp["in_tolerance"] == replay["in_tolerance"] == good
     assert with_comp["max_abs_error"] == replay["max_abs_error"]
     assert demo["max_abs_error_after_first"][1] == replay["max_abs_error_after_first"]
     # every figure of the summary, part for part the same run as the replay
     assert with_comp == capability(dims, 9.435, 0.005).to_dict()
     # the noise really changed the parts, and the service did compensate
-    assert demo["without"]["in_tolerance"] < with_comp["in_tolerance"]
-    assert noisy.dimension != load_series(DATA / "table2_baseline.csv").head(14).dimension
+    assert noisy.dimension != clean.dimension
+    assert demo["without"] == capability(noisy.dimension, 9.435, 0.005).to_dict()
+
+    # the first decision on each part is the replay's, on the same first reading (gauge error
+    # included); a re-measured part's second decision is on its true size
+    first: dict[int, dict] = {}
+    second: dict[int, dict] = {}
+    for decision in decisions:
+        (second if decision["part"] in first else first)[decision["part"]] = decision
+    assert [(p, d["action"], d["measured"]) for p, d in first.items()] == [
+        (int(r["part"]), r["action"], float(r["measured"])) for r in rows]
+    assert sorted(second) == remeasured == [
+        int(r["part"]) for r in rows if r["action"] == "remeasure"]
+    assert [second[p]["measured"] for p in remeasured] == [
+        float(r["dimension"]) for r in rows if r["action"] == "remeasure"]
+    final = {**first, **second}
+    compensations = [final[p]["compensation_next"] for p in sorted(final)]
+    assert compensations[:-1] == [float(r["compensation"]) for r in rows[1:]]
+    assert any(compensations)
+    if scenario == "gauge_outliers":  # what the service saw first: 21.9 um over, the chip
+        assert first[2]["measured"] == float(rows[1]["measured"]) == float(
+            Decimal(rows[1]["dimension"]) + Decimal("0.0219"))
 
 
 def test_demo_rejects_an_unknown_scenario():
@@ -45,8 +95,6 @@ def test_demo_rejects_an_unknown_scenario():
 
 
 def test_report_from_the_state_the_service_wrote(tmp_path):
-    import shutil
-
     proc = run_ncpost("demo", "--parts", "6", "--speed", "4", "--keep",
                       "--chart", tmp_path / "demo.png", "--json", timeout=120)
     assert proc.returncode == 0, proc.stderr[-3000:]

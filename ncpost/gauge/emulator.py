@@ -29,6 +29,7 @@ import time
 import tty
 from collections import deque
 from collections.abc import Callable, Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from decimal import Decimal
 from pathlib import Path
 from typing import Any
@@ -41,7 +42,29 @@ from ncpost.profile import Gauge, Profile
 from ncpost.series import Series
 
 LogFn = Callable[[dict[str, Any]], None]
-Source = Callable[[], float | Decimal | None] | Iterable[float | Decimal] | queue.Queue
+
+
+@dataclass(frozen=True)
+class Part:
+    """One part on the gauge: what the counter reads first, and what it reads on a re-measure.
+
+    A chip or coolant on the part spoils only the first reading (contract section 4: a re-measure
+    reads the true dimension), so a source can say "first X, then Y". A plain value is a part
+    that reads the same both times.
+    """
+
+    first: Decimal
+    again: Decimal
+
+    @classmethod
+    def of(cls, dimension: float | Decimal, gauge_error: float | Decimal = 0) -> Part:
+        """The part of true size `dimension` whose first reading is off by `gauge_error`."""
+        size = dec(dimension)
+        return cls(size + dec(gauge_error), size)
+
+
+Value = float | Decimal | Part
+Source = Callable[[], Value | None] | Iterable[Value] | queue.Queue
 READER_GRACE = 0.5  # a reader that never flushes (cat, minicom) gets its first line after this
 DRAIN_LIMIT = 5.0  # a reader that takes nothing for this long is not waited for any more
 
@@ -68,17 +91,19 @@ def parse_fault(spec: str) -> tuple[int, Fault]:
         raise BadInput(f"'{kind}' is not a fault ({names})", key="--fault") from None
 
 
-def series_readings(series: Series) -> list[Decimal]:
-    """What the gauge reads first for each part of a series: dimension plus its gauge error."""
-    values = [dec(d) + dec(e) for d, e in zip(series.dimension, series.gauge_error, strict=True)]
-    for part, value in zip(series.parts, values, strict=True):
-        try:
-            format_line(value)
-        except ValueError:
-            raise BadInput(f"part {part}: {value} does not fit the counter's "
-                           f"{VALUE_WIDTH}-character value field", source=series.source,
-                           key="dimension") from None
-    return values
+def series_readings(series: Series) -> list[Part]:
+    """The parts of a series on the gauge: read first as dimension plus its gauge error, read
+    again (a re-measure) as the dimension."""
+    parts = [Part.of(d, e) for d, e in zip(series.dimension, series.gauge_error, strict=True)]
+    for number, part in zip(series.parts, parts, strict=True):
+        for value, key in ((part.again, "dimension"), (part.first, "gauge_error")):
+            try:
+                format_line(value)
+            except ValueError:
+                raise BadInput(f"part {number}: {value} does not fit the counter's "
+                               f"{VALUE_WIDTH}-character value field", source=series.source,
+                               key=key) from None
+    return parts
 
 
 class ReaderGone(Exception):
@@ -281,7 +306,7 @@ class _Port:
         self._serial.close()
 
 
-def _as_callable(source: Source) -> Callable[[], Decimal | None]:
+def _as_callable(source: Source) -> Callable[[], Part | None]:
     """One call, one part: a value, None for "not ready yet", StopIteration for "no more"."""
     if isinstance(source, queue.Queue):
         box = source
@@ -299,9 +324,11 @@ def _as_callable(source: Source) -> Callable[[], Decimal | None]:
         def take() -> Any:
             return next(items)
 
-    def value() -> Decimal | None:
+    def value() -> Part | None:
         item = take()
-        return None if item is None else dec(item)
+        if item is None or isinstance(item, Part):
+            return item
+        return Part(dec(item), dec(item))
 
     return value
 
@@ -317,14 +344,16 @@ class Emulator:
 
     `source` is an iterable (a series), a queue, or a callable that returns the next value, None
     when no part is ready yet, or raises StopIteration when there are no more (the simulated
-    grinder feeds it the real dimension of each part it grinds). Free-running it sends one line
-    every `interval` seconds and answers an STX with the value of the part it sent last (what the
-    display still shows: a re-measure of the part on the gauge), taking nothing from the source;
+    grinder feeds it each part it grinds). A value is a number, or a `Part` that reads
+    differently the second time. Free-running it sends one line every `interval` seconds and
+    answers an STX with the part it sent last (what the display still shows: a re-measure of the
+    part on the gauge, so `Part.again`), taking nothing from the source;
     an STX before the first part, or while a line still waits to go out (paused by XOFF, say), is
     ignored, so a listener's DC1+STX retry does not get two lines. Once the source is done and
     its lines are read it stops, so the last part cannot be re-measured. `on_request` it answers
     each STX with the next value, and an STX that finds no value ready is answered as soon as one
-    is (STX that pile up meanwhile count once).
+    is (STX that pile up meanwhile count once); every answer is a new part's first reading,
+    since the counter cannot tell a re-measure's STX from the next part's.
 
     `faults` maps the number of a value (1 for the first) to one fault or a list of them; in
     request mode a garbled, fault or lost answer leaves the part in the gauge, so the listener's
@@ -363,9 +392,9 @@ class Emulator:
         self._link: _Pty | _Port | None = None
         self._out = bytearray()
         self._paused = False
-        self._item: Decimal | None = None  # taken from the source, not yet sent right
+        self._item: Part | None = None  # taken from the source, not yet sent right
         self._number = 0  # how many values were taken from the source
-        self._shown: Decimal | None = None  # free-running: the part last sent, still on display
+        self._shown: Decimal | None = None  # free-running: what the part last sent reads again
         self._done = False
         self._asked = False  # an STX came while no part was ready
         self.sent: list[bytes] = []  # every line put on the wire, in order, bad ones included
@@ -509,8 +538,8 @@ class Emulator:
         """Send the line of the next value; False if none was ready (or none is left)."""
         if self._item is None and not self._take():
             return False
-        value = self._item
-        assert value is not None
+        assert self._item is not None
+        value = self._item.first
         fault = self._pop_fault()
         if fault is Fault.DISCONNECT:
             self._disconnect(link, stop)
@@ -523,7 +552,7 @@ class Emulator:
         line = self._display(value)
         if line is None:
             line, fault = fault_line(), None
-        self._shown = value  # on the display, whatever became of its line
+        self._shown = self._item.again  # on the gauge, whatever became of its line
         if fault is None:
             self._queue(line)
         elif fault is Fault.GARBLED:
@@ -560,4 +589,4 @@ class Emulator:
         self._emit("reader", path=link.path)
 
 
-__all__ = ["Emulator", "Fault", "ReaderGone", "parse_fault", "series_readings"]
+__all__ = ["Emulator", "Fault", "Part", "ReaderGone", "parse_fault", "series_readings"]
