@@ -10,15 +10,45 @@ import pytest
 from ncpost.capability import capability
 from ncpost.demo import scenario_path
 from ncpost.grinder import with_noise
-from ncpost.series import load_series, write_series
+from ncpost.series import Series, load_series, write_series
 from tests.conftest import run_ncpost
 from tests.test_report import png_size
 
 
-def history(state) -> list[dict]:
-    proc = run_ncpost("history", "--state", state, "--json")
-    assert proc.returncode == 0, proc.stderr
-    return json.loads(proc.stdout)
+def demo_and_history(*args) -> tuple[dict, list[dict]]:
+    """The demo's JSON summary and the decisions its service stored (folders removed after)."""
+    proc = run_ncpost("demo", *args, "--speed", "4", "--keep", "--json", timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    demo = json.loads(proc.stdout)
+    try:
+        history = run_ncpost("history", "--state", f"{demo['folder']}/state", "--json")
+    finally:
+        shutil.rmtree(demo["folder"], ignore_errors=True)
+    assert history.returncode == 0, history.stderr
+    return demo, json.loads(history.stdout)
+
+
+def assert_same_parts(decisions: list[dict], rows: list[dict], remeasured: list[int],
+                      queue: int = 0) -> dict[int, dict]:
+    """The first decision on each part is the replay's, on the same first reading (gauge error
+    included); a re-measured part's second decision is on its true size; the compensations
+    are the replay's. Returns the first decision of each part."""
+    first: dict[int, dict] = {}
+    second: dict[int, dict] = {}
+    for decision in decisions:
+        (second if decision["part"] in first else first)[decision["part"]] = decision
+    assert [(p, d["action"], d["measured"]) for p, d in first.items()] == [
+        (int(r["part"]), r["action"], float(r["measured"])) for r in rows]
+    assert sorted(second) == remeasured == [
+        int(r["part"]) for r in rows if r["action"] == "remeasure"]
+    assert [second[p]["measured"] for p in remeasured] == [
+        float(r["dimension"]) for r in rows if r["action"] == "remeasure"]
+    final = {**first, **second}
+    compensations = [final[p]["compensation_next"] for p in sorted(final)]
+    assert compensations[:len(rows) - 1 - queue] == [
+        float(r["compensation"]) for r in rows[1 + queue:]]
+    assert any(compensations)
+    return first
 
 
 # (scenario, law, parts, the parts the law re-measures, in tolerance); the gauge_outliers parts
@@ -35,15 +65,8 @@ def test_demo_equals_a_replay_of_the_same_series_with_the_same_noise(
     """Part for part: the same sizes, decisions and compensations, and where the replay asks
     for a re-measure, the service got the gauge's second reading (the true size) over the pty."""
     chart = tmp_path / "chart.png"
-    proc = run_ncpost("demo", "--scenario", scenario, "--law", law, "--parts", parts,
-                      "--noise", "0.001", "--seed", "7", "--speed", "4", "--chart", chart,
-                      "--keep", "--json", timeout=120)
-    assert proc.returncode == 0, proc.stderr[-3000:]
-    demo = json.loads(proc.stdout)
-    try:
-        decisions = history(f"{demo['folder']}/state")
-    finally:
-        shutil.rmtree(demo["folder"], ignore_errors=True)
+    demo, decisions = demo_and_history("--scenario", scenario, "--law", law, "--parts", parts,
+                                       "--noise", "0.001", "--seed", "7", "--chart", chart)
     assert png_size(chart.read_bytes()) == (1000, 600)
 
     clean = load_series(scenario_path(scenario)).head(parts)
@@ -63,26 +86,10 @@ def test_demo_equals_a_replay_of_the_same_series_with_the_same_noise(
     assert demo["max_abs_error_after_first"][1] == replay["max_abs_error_after_first"]
     # every figure of the summary, part for part the same run as the replay
     assert with_comp == capability(dims, 9.435, 0.005).to_dict()
-    # the noise really changed the parts, and the service did compensate
+    # the noise really changed the parts
     assert noisy.dimension != clean.dimension
     assert demo["without"] == capability(noisy.dimension, 9.435, 0.005).to_dict()
-
-    # the first decision on each part is the replay's, on the same first reading (gauge error
-    # included); a re-measured part's second decision is on its true size
-    first: dict[int, dict] = {}
-    second: dict[int, dict] = {}
-    for decision in decisions:
-        (second if decision["part"] in first else first)[decision["part"]] = decision
-    assert [(p, d["action"], d["measured"]) for p, d in first.items()] == [
-        (int(r["part"]), r["action"], float(r["measured"])) for r in rows]
-    assert sorted(second) == remeasured == [
-        int(r["part"]) for r in rows if r["action"] == "remeasure"]
-    assert [second[p]["measured"] for p in remeasured] == [
-        float(r["dimension"]) for r in rows if r["action"] == "remeasure"]
-    final = {**first, **second}
-    compensations = [final[p]["compensation_next"] for p in sorted(final)]
-    assert compensations[:-1] == [float(r["compensation"]) for r in rows[1:]]
-    assert any(compensations)
+    first = assert_same_parts(decisions, rows, remeasured)
     if scenario == "gauge_outliers":  # what the service saw first: 21.9 um over, the chip
         assert first[2]["measured"] == float(rows[1]["measured"]) == float(
             Decimal(rows[1]["dimension"]) + Decimal("0.0219"))
@@ -134,3 +141,22 @@ def test_demo_grinds_with_the_scenarios_gain_and_queue(tmp_path):
     dims = [float(r["dimension"]) for r in csv.DictReader(rows.open())]
     assert demo["with"] == capability(dims, 9.435, 0.005).to_dict()
     assert demo["with"]["in_tolerance"] > demo["without"]["in_tolerance"]
+
+
+def test_the_parts_left_in_the_queue_at_the_end_are_re_measured_too(tmp_path):
+    """Two parts wait between grinder and gauge; the last two go to the gauge after the loop,
+    each once the one before is decided, so part 7's re-measure is not taken for part 8."""
+    rows = load_series(scenario_path("gauge_outliers")).head(8)
+    errors = rows.gauge_error[:6] + (0.02,) + rows.gauge_error[7:]
+    scenario = tmp_path / "tail__queue=2.csv"
+    write_series(scenario, Series(rows.parts, rows.dimension, errors))
+    demo, decisions = demo_and_history("--scenario", scenario, "--law", "robust",
+                                       "--chart", tmp_path / "c.png")
+    assert demo["queue"] == 2
+    out = tmp_path / "replay.csv"
+    replayed = run_ncpost("replay", scenario, "--law", "robust", "--queue", "2", "-o", out)
+    assert replayed.returncode == 0, replayed.stderr
+    replay_rows = list(csv.DictReader(out.open()))
+    assert_same_parts(decisions, replay_rows, [2, 7], queue=2)
+    dims = [float(r["dimension"]) for r in replay_rows]
+    assert demo["with"] == capability(dims, 9.435, 0.005).to_dict()
