@@ -91,6 +91,7 @@ class DemoResult:
     queue: int = 0
     # the paper's "maximum error" leaves the first part out (it is ground before any reading)
     max_error_after_first: tuple[float, float] | None = None
+    remeasured: tuple[int, ...] = ()  # parts the law had the gauge read again
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -99,6 +100,7 @@ class DemoResult:
             "folder": str(self.folder), "without": self.without.to_dict(),
             "with": self.with_compensation.to_dict(),
             "max_abs_error_after_first": self.max_error_after_first,
+            "remeasured": list(self.remeasured),
         }
 
 
@@ -228,6 +230,7 @@ class Demo:
         """The summary of the parts as they really are (as the replay counts), the chart of what
         the service saw (a first reading off by a chip stays there unless it was re-measured)."""
         from ncpost.report import run_from_state
+        from ncpost.store import Store
 
         run = replace(run_from_state(self.folder / "state", self.profile),
                       title=f"ncpost demo: {self.scenario}, law {self.law}, "
@@ -237,12 +240,14 @@ class Demo:
         without = capability(real.dimension, p.desired, p.tolerance)
         with_comp = capability(ground, p.desired, p.tolerance)
         write_report(run, self.chart)
+        with Store(self.folder / "state", create=False) as store:
+            remeasured = tuple(h["part"] for h in store.history() if h["action"] == "remeasure")
         after = None
         if len(ground) > 1:
             after = (capability(real.dimension[1:], p.desired, p.tolerance).max_abs_error,
                      capability(ground[1:], p.desired, p.tolerance).max_abs_error)
         return DemoResult(without, with_comp, self.chart.resolve(), self.folder, self.law,
-                          self.scenario, self.gain, self.queue, after)
+                          self.scenario, self.gain, self.queue, after, remeasured)
 
     def cleanup(self) -> None:
         if not self.keep:
@@ -268,6 +273,9 @@ def summary_table(result: DemoResult, paper: bool) -> list[tuple[str, str, str]]
         ("sigma (mm)", fmt(a.sigma, 5), fmt(b.sigma, 5)),
         ("Cpk", fmt(a.cpk, 2), fmt(b.cpk, 2)),
     ]
+    if result.remeasured:  # a reading far from the law's prediction, read again
+        parts = ", ".join(map(str, result.remeasured))
+        rows.append(("parts re-measured", "", f"{len(result.remeasured)}: {parts}"))
     if paper:
         # The paper prints 33 for its baseline; its own column gives 29 by the strict count.
         rows.append(("paper's Table 2", "33/68 printed (29 by its data), max 0.019",

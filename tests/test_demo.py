@@ -3,12 +3,14 @@
 import csv
 import json
 import shutil
+from dataclasses import replace
 from decimal import Decimal
+from pathlib import Path
 
 import pytest
 
 from ncpost.capability import capability
-from ncpost.demo import scenario_path
+from ncpost.demo import DemoResult, scenario_path, summary_table
 from ncpost.grinder import with_noise
 from ncpost.series import Series, load_series, write_series
 from tests.conftest import run_ncpost
@@ -90,6 +92,7 @@ def test_demo_equals_a_replay_of_the_same_series_with_the_same_noise(
     assert noisy.dimension != clean.dimension
     assert demo["without"] == capability(noisy.dimension, 9.435, 0.005).to_dict()
     first = assert_same_parts(decisions, rows, remeasured)
+    assert demo["remeasured"] == remeasured
     if scenario == "gauge_outliers":  # what the service saw first: 21.9 um over, the chip
         assert first[2]["measured"] == float(rows[1]["measured"]) == float(
             Decimal(rows[1]["dimension"]) + Decimal("0.0219"))
@@ -158,5 +161,18 @@ def test_the_parts_left_in_the_queue_at_the_end_are_re_measured_too(tmp_path):
     assert replayed.returncode == 0, replayed.stderr
     replay_rows = list(csv.DictReader(out.open()))
     assert_same_parts(decisions, replay_rows, [2, 7], queue=2)
+    assert demo["remeasured"] == [2, 7]
     dims = [float(r["dimension"]) for r in replay_rows]
     assert demo["with"] == capability(dims, 9.435, 0.005).to_dict()
+
+
+def test_the_summary_names_the_parts_re_measured_only_when_there_were_any():
+    without = capability([9.44, 9.436], 9.435, 0.005)
+    with_comp = capability([9.436, 9.435], 9.435, 0.005)
+    result = DemoResult(without, with_comp, Path("c.png"), Path("f"), "robust", "s",
+                        remeasured=(2, 13))
+    rows = summary_table(result, paper=False)
+    assert rows[-1] == ("parts re-measured", "", "2: 2, 13")
+    assert result.to_dict()["remeasured"] == [2, 13]
+    plain = summary_table(replace(result, remeasured=()), paper=False)
+    assert plain == rows[:-1] and plain[-1][0] == "Cpk"
