@@ -55,13 +55,13 @@ def test_emulate_in_one_process_listen_in_another(tmp_path: Path, on_request: bo
     found = [json.loads(p.read_text()) for p in sorted(inbox.glob("*.json"))]
     assert [(r["part"], r["dimension"], r["raw"]) for r in found] == [
         (1, 9.4362, "+    9.4362  =A"), (2, 9.4391, "+    9.4391  =A"),
-        (3, 9.43, "+    9.4300  =A"), (4, 9.4355, "+    9.4355  =A")]
+        (3, 9.43, "+    9.4300  =A"), (5, 9.4355, "+    9.4355  =A")]
     assert {r["gauge"] for r in found} == {"MT60K-1"} and {r["unit"] for r in found} == {"mm"}
     bad = [json.loads(p.read_text()) for p in sorted((inbox / "rejected").glob("*.json"))]
     assert [(r["part"], r["dimension"], r["rejected"].split(":")[0]) for r in bad] == [
-        (4, 12.0, "implausible")]
+        (4, 12.0, "implausible")]  # the 4th part, in both modes
     state = json.loads((tmp_path / "inbox.gauge-state.json").read_text())
-    assert state == {"next_part": 5, "next_seq": 6}
+    assert state == {"next_part": 6, "next_seq": 6}
     log = [json.loads(line) for line in (tmp_path / "listen.log").read_text().splitlines()]
     assert log[-1]["event"] == "gauge.stopped"
     assert log[-1]["stats"]["accepted"] == 4 and log[-1]["stats"]["rejected.implausible"] == 1

@@ -165,10 +165,14 @@ def test_every_fault_in_free_mode_spoils_only_its_own_line(tmp_path: Path) -> No
         loop.finish()
     # free-running, a spoiled line is gone; a paused (XOFF) or cut-off line still arrives
     kept = [v for i, v in enumerate(expected, start=1) if i not in (3, 5, 7)]
-    assert_in_order(records(loop.inbox), kept)
+    found = records(loop.inbox)
+    assert dims(found) == kept
+    # a spoiled line is still a part and keeps its number; a line never sent cannot be counted,
+    # so from the lost 7th value on, the numbers are one lower than the emulator's
+    assert [r["part"] for r in found] == [1, 2, 4, *range(6, 20)]
     bad = rejected(loop.inbox)
     assert [(r["part"], r["rejected"].split(":")[0]) for r in bad] == [(3, "garbled"),
-                                                                        (4, "fault")]
+                                                                        (5, "fault")]
     assert loop.listener.stats["rejected"] == 2
     assert loop.listener.stats["port_lost"] == 1
 
@@ -186,22 +190,28 @@ def test_disconnects_mid_series_lose_and_double_nothing(tmp_path: Path, mode: st
     assert "gauge.port_unavailable" in events  # the link was gone for the outage
 
 
-def test_implausible_readings_are_kept_aside_and_use_no_part_number(tmp_path: Path) -> None:
+def test_implausible_readings_are_kept_aside_with_their_own_part_number(tmp_path: Path) -> None:
+    # Request mode: an implausible value is the part's reading, not asked again; the emulator
+    # answers the next STX with the next part, which gets the next number.
     series = [Decimal("9.4350"), Decimal("12.0000"), Decimal("9.4360"), Decimal("-1.0000"),
               Decimal("61.0000"), Decimal("9.9351"), Decimal("9.9350"), Decimal("9.4370")]
     with Loop(tmp_path, series, range_max=60.0) as loop:
         loop.finish()
     assert dims(records(loop.inbox)) == [Decimal("9.4350"), Decimal("9.4360"),
                                          Decimal("9.9350"), Decimal("9.4370")]
-    assert [r["part"] for r in records(loop.inbox)] == [1, 2, 3, 4]
+    assert [r["part"] for r in records(loop.inbox)] == [1, 3, 7, 8]
     bad = rejected(loop.inbox)
     assert [(r["part"], Decimal(str(r["dimension"]))) for r in bad] == [
-        (2, Decimal("12")), (3, Decimal("-1")), (3, Decimal("61")), (3, Decimal("9.9351"))]
+        (2, Decimal("12")), (4, Decimal("-1")), (5, Decimal("61")), (6, Decimal("9.9351"))]
     assert bad[0]["rejected"] == ("implausible: 12.0000 mm is more than 0.5 mm from the desired "
                                   "9.435 mm")
     assert bad[2]["rejected"] == "implausible: 61.0000 mm is outside the gauge range 0.0..60.0 mm"
     assert bad[0]["raw"] == "+   12.0000  >A"  # the counter's own sorting: above the limit
     assert loop.listener.stats["rejected.implausible"] == 4
+    assert len(loop.emulator.sent) == len(series)  # one STX each: no retry took a later part
+    assert "no_reading" not in loop.listener.stats
+    state = json.loads((loop.state / "gauge-state.json").read_text())
+    assert state == {"next_part": 9, "next_seq": 9}
 
 
 def test_a_restart_continues_the_count(tmp_path: Path) -> None:
@@ -247,6 +257,24 @@ def test_the_count_survives_a_lost_state_file_and_refuses_a_broken_one(tmp_path:
     counter.path.write_text("garbage")
     with pytest.raises(BadInput, match="not a gauge state file"):
         PartCounter(inbox).open()
+
+
+@pytest.mark.parametrize(("mode", "next_part"), [("free", 10), ("request", 8)])
+def test_a_lost_state_file_counts_the_rejected_records_that_used_a_part(
+        tmp_path: Path, mode: str, next_part: int) -> None:
+    inbox = tmp_path / "inbox"
+    (inbox / "rejected").mkdir(parents=True)
+    (inbox / "0000000011-000006.json").write_text("{}")
+    for seq, kind, part in ((12, "implausible", 7), (13, "garbled", 9)):
+        record = {"part": part, "dimension": None, "rejected": f"{kind}: x"}
+        (inbox / "rejected" / f"00000000{seq}-{kind}.json").write_text(json.dumps(record))
+    (inbox / "rejected" / "0000000009-fault.json").write_text("not JSON")  # says no part
+    counter = PartCounter(inbox, mode=mode)
+    counter.open()
+    counter.close()
+    # free mode: every rejected line was a part; request mode: only the implausible one (the
+    # garbled answer's number went to the retry, which would be in the inbox)
+    assert (counter.next_part, counter.next_seq) == (next_part, 14)
 
 
 def test_write_record_is_atomic_and_sorts_by_arrival(tmp_path: Path) -> None:

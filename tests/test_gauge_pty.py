@@ -324,7 +324,7 @@ def test_a_line_that_stops_halfway_is_rejected_not_guessed(tmp_path: Path,
     bad = counter.files("rejected")
     assert [(r["part"], r["dimension"], r["raw"]) for r in bad] == [(1, None, "+    9.43")]
     assert bad[0]["rejected"] == "unterminated: no CR LF after 9 bytes"
-    assert [r["part"] for r in counter.files()] == [1]
+    assert [r["part"] for r in counter.files()] == [2]  # free mode: the cut line was part 1
 
 
 def test_garbage_of_every_kind_is_counted_and_the_next_line_still_read(
@@ -340,11 +340,65 @@ def test_garbage_of_every_kind_is_counted_and_the_next_line_still_read(
     kinds = [r["rejected"].split(":")[0] for r in counter.files("rejected")]
     assert kinds == ["overlong", "non-ascii", "short", "overlong", "fault", "garbled"]
     assert counter.files("rejected")[0]["raw"] == "x" * 80
-    assert [(r["part"], r["dimension"]) for r in counter.files()] == [(1, 9.4362)]
+    # free mode: each bad line is taken for a part (nothing tells noise from a spoiled part)
+    assert [r["part"] for r in counter.files("rejected")] == [1, 2, 3, 4, 5, 6]
+    assert [(r["part"], r["dimension"]) for r in counter.files()] == [(7, 9.4362)]
     stats = counter.listener.stats
     assert (stats["rejected.overlong"], stats["rejected.fault"]) == (2, 1)
     reasons = [e["reason"] for e in counter.events if e["event"] == "gauge.rejected"]
     assert reasons == kinds
+
+
+SPOILED = b"+    9.43#2  =A\r\n"  # a line hit by noise on the wire
+
+
+def test_free_mode_numbers_every_line_of_a_part_good_or_bad(tmp_path: Path,
+                                                             pty_pair: Any) -> None:
+    # The machine's contact sends one line per part, so a bad line is a part too: the parts
+    # after it keep their own numbers, which the service pairs with the programs by.
+    lines = [format_line(Decimal("9.4361")), SPOILED, format_line(Decimal("9.4363")),
+             b"+    9.4364 ? A\r\n", format_line(Decimal("9.4365"))]
+    with Counter(tmp_path, *pty_pair) as counter:
+        counter.send(b"".join(lines))  # back to back: nothing lost, nothing doubled
+        counter.wait(accepted=3, rejected=2)
+        time.sleep(0.3)  # a doubled line would show up by now
+    assert [(r["part"], r["dimension"]) for r in counter.files()] == [
+        (1, 9.4361), (3, 9.4363), (5, 9.4365)]
+    bad = counter.files("rejected")
+    assert [(r["part"], r["dimension"], r["raw"], r["rejected"].split(":")[0]) for r in bad] == [
+        (2, None, "+    9.43#2  =A", "garbled"), (4, None, "+    9.4364 ? A", "fault")]
+    assert sorted(p.name for p in counter.inbox.rglob("*.json")) == [
+        "0000000001-000001.json", "0000000002-garbled.json", "0000000003-000003.json",
+        "0000000004-fault.json", "0000000005-000005.json"]
+    assert json.loads((tmp_path / "inbox.gauge-state.json").read_text()) == {
+        "next_part": 6, "next_seq": 6}
+    assert dict(counter.listener.stats) == {"accepted": 3, "rejected": 2, "rejected.garbled": 1,
+                                            "rejected.fault": 1}
+    told = [(e["part"], e["part_used"]) for e in counter.events if e["event"] == "gauge.rejected"]
+    assert told == [(2, True), (4, True)]
+
+
+def test_request_mode_asks_again_for_a_spoiled_answer_not_an_implausible_one(
+        tmp_path: Path, pty_pair: Any) -> None:
+    # A request is one part: the retry after a spoiled line reads the same part (a real counter
+    # answers with what it shows); an implausible value is the part's reading, so the next STX
+    # asks for the next part.
+    master, path = pty_pair
+    with Counter(tmp_path, master, path, mode="request") as counter:
+        assert read_master(master, 1) == STX
+        counter.send(SPOILED)
+        assert read_master(master, 2) == DC1 + STX  # the retry
+        counter.send(format_line(Decimal("9.4362")))
+        assert read_master(master, 1) == STX
+        counter.send(format_line(Decimal("12.0000")))
+        assert read_master(master, 1) == STX  # no DC1: a new request, not a retry
+        counter.send(format_line(Decimal("9.4363")))
+        counter.wait(accepted=2, rejected=2)
+    assert [(r["part"], r["dimension"]) for r in counter.files()] == [(1, 9.4362), (3, 9.4363)]
+    assert [(r["part"], r["rejected"].split(":")[0]) for r in counter.files("rejected")] == [
+        (1, "garbled"), (2, "implausible")]
+    told = [(e["part"], e["part_used"]) for e in counter.events if e["event"] == "gauge.rejected"]
+    assert told == [(1, False), (2, True)]
 
 
 def test_request_mode_sends_stx_and_retries_with_xon_first(tmp_path: Path,

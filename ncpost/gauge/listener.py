@@ -3,6 +3,10 @@
 It runs for months beside a grinder, so whatever it meets (a garbled line, a fault record, an
 unplugged USB adapter, a counter paused by a stray XOFF) is logged, counted and outlived. A reading
 it received is written exactly once; a reading it rejects is kept aside and never reaches the law.
+
+Part numbers count physical parts, because the service pairs each reading with the program the
+part was ground with by its number (with parts queued between grinder and gauge, a number one
+off pairs a part with another part's compensation). See `rejection_uses_part`.
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ import threading
 import time
 from collections import Counter, deque
 from collections.abc import Callable
+from dataclasses import dataclass
 from datetime import UTC, datetime
 from decimal import Decimal
 from pathlib import Path
@@ -58,6 +63,25 @@ def write_record(inbox: Path, record: MeasurementRecord, seq: int) -> Path:
     return path
 
 
+def rejection_uses_part(mode: str, kind: str) -> bool:
+    """Whether a rejected line of a new part (not a re-measure's answer) uses up its number.
+
+    Free mode: always. The machine's contact sends one line per part, so a line, whatever became
+    of it, is a part; had it no number, every later part would be numbered one too low. (Noise
+    that is not a part, a burst while a cable is plugged in, say, then counts as one: the
+    listener cannot tell it from a part's spoiled line.)
+
+    Request mode: only an implausible value. A request is one part, retries included: a real
+    ND 28x answers every STX with what it shows, and the emulator keeps a part whose answer it
+    spoiled, so after a garbled line, a `?` fault record or no answer the retry reads the same
+    part, and the number goes to the answer that is read. An implausible value is a well-formed
+    line: the part as the counter measured it. Asked again, a real counter would send the same
+    value and the emulator (`--on-request`) the next part, which would then get this part's
+    number; so the implausible line ends the request and keeps its number.
+    """
+    return mode == "free" or kind == "implausible"
+
+
 def state_path(inbox: Path, state_dir: Path | None = None) -> Path:
     """`state_dir/gauge-state.json`, or beside the inbox: `<parent>/<inbox>.gauge-state.json`."""
     if state_dir is not None:
@@ -73,8 +97,10 @@ class PartCounter:
     listener off the same count.
     """
 
-    def __init__(self, inbox: Path, state_dir: Path | None = None) -> None:
+    def __init__(self, inbox: Path, state_dir: Path | None = None, *,
+                 mode: str = "request") -> None:
         self.inbox = Path(inbox)
+        self.mode = mode  # which rejected records used up their part (rejection_uses_part)
         self.path = state_path(self.inbox, state_dir)
         self.next_part = 1
         self.next_seq = 1
@@ -128,6 +154,8 @@ class PartCounter:
         for path in (self.inbox / REJECTED_DIR).glob("*.json"):
             if match := REJECTED_NAME.fullmatch(path.name):
                 self.next_seq = max(self.next_seq, int(match["seq"]) + 1)
+                if rejection_uses_part(self.mode, match["kind"]):
+                    self.next_part = max(self.next_part, _record_part(path) + 1)
 
     def reserve(self, *, new_part: bool) -> tuple[int, int]:
         """(part, seq): a new part number if `new_part`, else the next one, left unused."""
@@ -136,6 +164,26 @@ class PartCounter:
         atomic_write_text(self.path, json.dumps(after) + "\n")
         self.next_part, self.next_seq = after["next_part"], after["next_seq"]
         return part, seq
+
+
+def _record_part(path: Path) -> int:
+    """The part number in a record file (its name does not say it for a rejected one); 0 if
+    the file cannot tell."""
+    try:
+        part = json.loads(path.read_text(encoding="utf-8")).get("part")
+    except (OSError, ValueError, AttributeError):
+        return 0
+    return part if isinstance(part, int) and not isinstance(part, bool) else 0
+
+
+@dataclass(frozen=True)
+class _Answer:
+    """What one request (an STX and its retries) got."""
+
+    path: Path | None = None  # the accepted record
+    settled: bool = False  # a line came that ends the request: accepted, or implausible
+    answered: bool = False  # any line came
+    yielded: bool = False  # it gave way to a re-measure
 
 
 class _Remeasure:
@@ -166,7 +214,7 @@ class Listener:
         self._desired = dec(profile.process.desired)
         self.port = str(port)
         self.inbox = Path(inbox)
-        self._counter = PartCounter(self.inbox, state_dir)
+        self._counter = PartCounter(self.inbox, state_dir, mode=self._gauge.mode)
         self._log = log
         self._lock = threading.Lock()
         self._requests: deque[_Remeasure] = deque()
@@ -347,10 +395,11 @@ class Listener:
     def _stale(self) -> bool:
         return self._buffer.pending and time.monotonic() - self._last_byte >= self._gauge.timeout
 
-    def _end_of_line(self, part: int | None) -> Path | None:
+    def _end_of_line(self, part: int | None) -> None:
         """An unfinished line that will not be finished is a rejected reading, not a lost one."""
         partial = self._buffer.take_partial()
-        return None if partial is None else self._handle(partial, part)
+        if partial is not None:
+            self._handle(partial, part)
 
     def _serve_free(self, port: serial.Serial, stop: threading.Event) -> None:
         timeout = self._gauge.timeout
@@ -390,10 +439,10 @@ class Listener:
             if time.monotonic() < next_poll:
                 self._sleep(stop, next_poll - time.monotonic(), wake=True)
                 continue
-            path, answered, yielded = self._read_one(port, stop, None)
-            if path is not None:
+            answer = self._read_one(port, stop, None)
+            if answer.settled:  # a part was read, usable or not
                 next_poll = time.monotonic() + self._gauge.request_interval
-            elif answered and not yielded:
+            elif answer.answered and not answer.yielded:
                 # the counter answers, but only with bad lines: do not flood rejected/ with them
                 next_poll = time.monotonic() + self._bad_delay
                 self._bad_delay = min(self._bad_delay * 2, self._gauge.backoff_max)
@@ -410,26 +459,30 @@ class Listener:
 
     def _remeasure(self, port: serial.Serial, stop: threading.Event, request: _Remeasure) -> None:
         try:
-            path, _, _ = self._read_one(port, stop, request)
+            answer = self._read_one(port, stop, request)
         except BaseException:  # try it again on the next connection
             with self._lock:
                 request.started = False
                 self._requests.appendleft(request)
             raise
-        request.finish(path)
+        request.finish(answer.path)
 
     def _read_one(self, port: serial.Serial, stop: threading.Event,
-                  request: _Remeasure | None) -> tuple[Path | None, bool, bool]:
-        """One reading by STX: (record path, whether any line came, yielded to a re-measure)."""
+                  request: _Remeasure | None) -> _Answer:
+        """One reading by STX: of the next part, or of `request`'s part again.
+
+        The retries ask for the same part (see `rejection_uses_part`); an implausible answer is
+        not asked again: it is the part's reading, only not a usable one.
+        """
         part = None if request is None else request.part
         answered = False
         for attempt in range(self._gauge.retries + 1):
             if stop.is_set():
-                return None, answered, False
+                return _Answer(answered=answered)
             if request is None and self._has_request():
-                return None, answered, True
+                return _Answer(answered=answered, yielded=True)
             if request is not None and request.cancelled:
-                return None, answered, False
+                return _Answer(answered=answered)
             if not self._frames and not self._buffer.pending and not port.in_waiting:
                 # a line already on its way (late, or from the PRINT key) is taken as the answer
                 port.write(DC1 + STX if attempt else STX)
@@ -437,18 +490,19 @@ class Listener:
             if frame is None:
                 continue
             answered = True
-            path = self._handle(frame, part)
-            if path is not None:
+            path, settled = self._handle(frame, part)
+            if settled:
+                self._bad_delay = self._gauge.backoff_initial
                 if not self._answering:
                     self._answering = True
                     self._emit("gauge.answering", port=self.port)
-                return path, True, False
+                return _Answer(path, settled=True, answered=True)
         self._count("no_reading")
         if self._answering:
             self._answering = False
             self._emit("gauge.no_reading", port=self.port, requests=self._gauge.retries + 1,
                        answered=answered)
-        return None, answered, False
+        return _Answer(answered=answered)
 
     def _await_frame(self, port: serial.Serial, deadline: float,
                      request: _Remeasure | None = None) -> bytes | None:
@@ -466,8 +520,12 @@ class Listener:
 
     # --- readings into files -----------------------------------------------------------------
 
-    def _handle(self, frame: bytes, part: int | None) -> Path | None:
-        """Turn one frame into a record file; the path if it was accepted, else None."""
+    def _handle(self, frame: bytes, part: int | None) -> tuple[Path | None, bool]:
+        """Turn one frame into a record file of `part`, or of a new part if None.
+
+        Returns the path if it was accepted (else None) and whether the line is the part's
+        reading, usable or not (accepted or implausible), rather than one to ask again.
+        """
         self._delay = self._gauge.backoff_initial  # the port works: back off from scratch
         if part is None:  # a new part's line, even a bad one, takes the display
             self._on_display = None
@@ -475,19 +533,22 @@ class Listener:
         try:
             reading = parse_line(frame)
         except RecordError as exc:
-            return self._reject(part, None, exc.raw, str(exc), when)
+            self._reject(part, None, exc.raw, str(exc), when)
+            return None, False
         if reading.fault:
-            return self._reject(part, None, reading.raw,
-                                "fault: the counter sent a '?' fault record", when)
+            self._reject(part, None, reading.raw, "fault: the counter sent a '?' fault record",
+                         when)
+            return None, False
         value = reading.value_in(self._unit)
         problem = self._implausible(value)
         if problem:
-            return self._reject(part, value, reading.raw, f"implausible: {problem}", when)
+            self._reject(part, value, reading.raw, f"implausible: {problem}", when)
+            return None, True
         kept = self._keep(lambda number: MeasurementRecord(
             number if part is None else part, value, self._unit, self._gauge.name, when,
             reading.raw), new_part=part is None)
         if kept is None:
-            return None
+            return None, True
         record, seq, path = kept
         if part is None:
             self._on_display = record.part
@@ -495,20 +556,23 @@ class Listener:
         self._count("accepted", *(["remeasured"] if part is not None else []))
         self._emit("gauge.reading", part=record.part, seq=seq, dimension=str(value),
                    raw=reading.raw, remeasure=part is not None, path=str(path))
-        return path
+        return path, True
 
     def _reject(self, part: int | None, value: Decimal | None, raw: str, why: str,
                 when: datetime) -> None:
+        """Keep a rejected line aside, numbered as `rejection_uses_part` says: a re-measure's
+        answer has its part's number, a new part's line its own or the one the retry will use."""
+        kind = why.split(":", 1)[0]
+        uses_part = part is None and rejection_uses_part(self._gauge.mode, kind)
         kept = self._keep(lambda candidate: MeasurementRecord(
-            part or candidate, value, self._unit, self._gauge.name, when, raw, rejected=why),
-            new_part=False)
+            candidate if part is None else part, value, self._unit, self._gauge.name, when, raw,
+            rejected=why), new_part=uses_part)
         if kept is None:
             return
         record, seq, path = kept
-        kind = record.rejected_kind
         self._count("rejected", f"rejected.{kind}")
         self._emit("gauge.rejected", part=record.part, seq=seq, reason=kind, why=why, raw=raw,
-                   path=str(path))
+                   part_used=uses_part or part is not None, path=str(path))
 
     def _keep(self, build: Callable[[int], MeasurementRecord], *,
               new_part: bool) -> tuple[MeasurementRecord, int, Path] | None:
