@@ -238,6 +238,19 @@ def drop_program(profile: Profile, master: Path, jobs: Path, decision: DecisionR
 # --- the service ----------------------------------------------------------------------------
 Remeasurer = Callable[[int, float], "Path | None"]
 Events = list[tuple[str, dict[str, Any]]]
+NO_READING = "no reading came"
+GAP_LISTED = 5  # parts of a gap named one by one in the reason
+
+
+@dataclass(frozen=True)
+class Gap:
+    """Parts with no decision before `part`: their readings were rejected or never came."""
+
+    part: int
+    after: int  # the last part decided before
+    missing: int
+    detail: str  # one line for the reason, the log and the operator
+    unread: tuple[int, ...]  # of them, the parts no reading at all was stored for
 
 
 class Service:
@@ -284,14 +297,17 @@ class Service:
         """A fresh copy from the committed state, so a failed transaction changes nothing."""
         return law_from_state(self.law_state)
 
-    def applied_for(self, seq: int) -> float:
-        """The compensation the part at `seq` was ground with (mirrors ncpost.replay)."""
-        q = self.profile.process.queue
-        if seq <= q:
-            return 0.0
-        earlier = self.store.decision_at(seq - 1 - q)
-        assert earlier is not None
-        return earlier.in_force
+    def applied_for(self, part: int) -> float:
+        """The compensation `part` was ground with: the program in the job folder after the
+        newest decision on a part at least 1 + Q parts before it (Q parts wait between grinder
+        and gauge, so the program dropped after part k grinds part k+1+Q on).
+
+        By part number, not by the count of decisions: a part with no decision (its reading
+        rejected or never come) dropped no program, so the one before it stayed in force. With
+        no such gaps this is exactly what ncpost.replay does.
+        """
+        earlier = self.store.final_decision_up_to(part - 1 - self.profile.process.queue)
+        return 0.0 if earlier is None else earlier.in_force
 
     # --- the loop ---------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
@@ -445,8 +461,7 @@ class Service:
             self._commit(record.reading("not_applied", detail), [], [])
             self._archive(record.path, "not_applied")
             return
-        seq = 0 if last is None else last.seq + 1  # type: ignore[operator]
-        applied = self.applied_for(seq)
+        applied = self.applied_for(record.part)
         holding = self.store.holding()
         law = self.law()
         measured = float(record.dimension)
@@ -538,10 +553,34 @@ class Service:
     def _alarm(self, kind: str, message: str, part: int | None) -> NewAlarm:
         return NewAlarm(kind, message, part, kind in self.profile.service.hold_on)
 
-    def _decision_alarms(self, rows: list[NewDecision]) -> tuple[list[NewAlarm], list[str]]:
+    def _gap(self, part: int) -> Gap | None:
+        """Parts between the last decided one and `part` that have no decision, and why.
+
+        Inside the transaction, before `part`'s final decision is stored. Parts before the
+        first decision are not a gap: the state may start at any part.
+        """
+        last = self.store.latest_decision(final=True)
+        if last is None or part <= last.part + 1:
+            return None
+        first, end = last.part + 1, part - 1
+        why = self.store.reading_reasons(first, end)
+        missing = range(first, end + 1)
+        listed = "; ".join(f"{p}: {why.get(p, NO_READING)}" for p in missing[:GAP_LISTED])
+        more = f"; {len(missing) - GAP_LISTED} more" if len(missing) > GAP_LISTED else ""
+        detail = (f"no decision for part {first} ({why.get(first, NO_READING)})" if first == end
+                  else f"no decision for parts {first}-{end} ({listed}{more})")
+        return Gap(part, last.part, len(missing), detail,
+                   tuple(p for p in missing if p not in why))
+
+    def _decision_alarms(self, rows: list[NewDecision], gap: Gap | None,
+                         ) -> tuple[list[NewAlarm], list[str]]:
         """Alarms raised and conditions cleared by the final decision."""
         final = rows[-1]
-        raised, cleared = [], ["implausible", "fault", "bad_record"]
+        raised, cleared = [], ["implausible", "fault", "bad_record", "part_missing"]
+        if gap is not None and gap.unread:
+            # a rejected reading raised its own alarm; a part with no reading at all has none
+            raised.append(self._alarm("part_missing", f"{gap.detail}, seen at part {gap.part}",
+                                      gap.unread[0]))
         if final.action == "alarm":
             kind = "com_limit" if "com_limit" in final.reason else "law_alarm"
             raised.append(self._alarm(kind, f"part {final.part}: {final.reason}", final.part))
@@ -579,7 +618,12 @@ class Service:
         """Inside a transaction; `events` collects what to log once it is committed."""
         cleared: list[str] = []
         if rows and rows[-1].final:
-            extra, cleared = self._decision_alarms(rows)
+            gap = self._gap(rows[-1].part)
+            if gap is not None:  # the history says why the parts before have no decision
+                rows = [*rows[:-1], replace(rows[-1], reason=f"{rows[-1].reason}; {gap.detail}")]
+                events.append(("part_gap", {"part": gap.part, "after": gap.after,
+                                            "missing": gap.missing, "detail": gap.detail}))
+            extra, cleared = self._decision_alarms(rows, gap)
             alarms = alarms + extra
         for kind in cleared:
             for alarm_id in self.store.clear(kind):

@@ -295,10 +295,22 @@ class Store:
                                "ORDER BY seq").fetchall()
         return [_decision(r) for r in rows]
 
-    def decision_at(self, seq: int) -> DecisionRow | None:
-        row = self.db.execute(f"SELECT {_DECISION_COLS} FROM decisions WHERE seq=?",
-                              (seq,)).fetchone()
+    def final_decision_up_to(self, part: int) -> DecisionRow | None:
+        """The newest final decision on a part no later than `part`.
+
+        Final decisions come in part order, so walking the seq index backwards finds it within
+        a few rows (the queue, and parts without a decision).
+        """
+        row = self.db.execute(f"SELECT {_DECISION_COLS} FROM decisions WHERE seq IS NOT NULL "
+                              "AND part <= ? ORDER BY seq DESC LIMIT 1", (part,)).fetchone()
         return _decision(row) if row else None
+
+    def reading_reasons(self, first: int, last: int) -> dict[int, str]:
+        """What became of the readings of parts `first`..`last`: "<status>: <reason>" of each
+        part's newest stored reading; parts with none are left out."""
+        rows = self.db.execute("SELECT part, status, reason FROM readings WHERE part BETWEEN ? "
+                               "AND ? ORDER BY id", (first, last)).fetchall()
+        return {part: f"{status}: {reason}" if reason else status for part, status, reason in rows}
 
     def decided(self, part: int) -> bool:
         """A final decision exists for this part."""

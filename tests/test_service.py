@@ -5,7 +5,6 @@ from __future__ import annotations
 import csv
 import json
 import os
-import random
 import shutil
 import signal
 import stat
@@ -17,10 +16,13 @@ import pytest
 from test_service_helpers import (
     MASTER,
     Serve,
+    grind,
     history,
     ncpost,
     program_header,
     record_text,
+    rejected_text,
+    uncompensated,
     wait_until,
     write_profile,
     write_record,
@@ -32,33 +34,9 @@ from ncpost.laws import dec, make_law
 from ncpost.profile import load_profile
 
 
-def uncompensated(n: int, seed: int) -> list[Decimal]:
-    """A drifting, noisy process off target, at the gauge's 0.1 um resolution."""
-    rng = random.Random(seed)
-    return [Decimal(f"{9.4385 + 0.00004 * k + rng.gauss(0, 0.0007):.4f}") for k in range(n)]
-
-
 def write_series(path: Path, values: list[Decimal]) -> None:
     path.write_text("part,dimension\n" + "".join(f"{k},{v}\n" for k, v in
                                                  enumerate(values, start=1)))
-
-
-def grind(root: Path, values: list[Decimal], queue: int) -> dict[int, str]:
-    """Play the grinder: `queue` parts wait between grinder and gauge; each part is ground with
-    the program in the job folder at that time, and that program is labelled with its part."""
-    programs: dict[int, str] = {}
-    job = root / "jobs" / "O1234.nc"
-    ground = {k: values[k - 1] for k in range(1, min(queue + 1, len(values)) + 1)}
-    for k in range(1, len(values) + 1):
-        write_record(root / "inbox", f"{k:06d}.json", record_text(k, ground.pop(k)))
-        nxt = k + 1 + queue
-        header = wait_until(lambda n=nxt: (h := program_header(job)) and h[0] >= n and h,
-                            what=f"program for part {nxt}")
-        assert header[0] == nxt  # one program per decision, none skipped
-        programs[nxt] = job.read_text()
-        if nxt <= len(values):
-            ground[nxt] = values[nxt - 1] + header[1]
-    return programs
 
 
 @pytest.mark.parametrize(("law", "queue", "parts"), [("smtilc", 0, 100), ("ptype", 1, 40)])
@@ -67,7 +45,7 @@ def test_every_program_carries_the_replay_compensation(tmp_path, law, queue, par
                                  service={"hold_on": []})
     values = uncompensated(parts, seed=parts)
     with Serve(profile_path) as serve:
-        programs = grind(tmp_path, values, queue)
+        programs = grind(tmp_path, values, queue).programs
         assert serve.stop() == 0
     write_series(tmp_path / "series.csv", values)
     done = ncpost("replay", str(tmp_path / "series.csv"), "--profile", str(profile_path),
@@ -172,10 +150,8 @@ def test_rejected_implausible_and_bad_records_alarm_and_never_reach_the_law(tmp_
     profile = write_profile(tmp_path)
     inbox, state = tmp_path / "inbox", tmp_path / "state"
     with Serve(profile) as serve:
-        fault = {"part": 1, "dimension": None, "unit": "mm", "gauge": "MT60K-1",
-                 "measured_at": "2026-12-14T10:00:01.000Z", "raw": "+      9.4362 ? A",
-                 "rejected": "fault: the counter sent a '?' fault record"}
-        write_record(inbox / "rejected", "000001.json", json.dumps(fault))
+        write_record(inbox / "rejected", "000001.json",
+                     rejected_text(1, measured_at="2026-12-14T10:00:01.000Z"))
         write_record(inbox, "000002.json", record_text(2, "9.9990"))  # 0.564 from desired
         write_record(inbox, "000003.json", "this is not JSON")
         wait_until(lambda: len(alarm_files(state)) == 3, what="three alarms")

@@ -4,14 +4,20 @@ compare with a run that was never interrupted."""
 
 from __future__ import annotations
 
-import json
 import random
 import sqlite3
 import time
 from decimal import Decimal
 from pathlib import Path
 
-from test_service_helpers import Serve, history, record_text, wait_until, write_profile
+from test_service_helpers import (
+    Serve,
+    history,
+    record_text,
+    rejected_text,
+    wait_until,
+    write_profile,
+)
 
 RECORDS = 200
 MIN_KILLS = 20
@@ -31,10 +37,7 @@ def stream(seed: int) -> list[tuple[str, str, str]]:
         n = len(items)
         name = f"{n:06d}-{part:09d}.json"
         if part % 37 == 0:  # the listener rejected it: a fault record, its own part number
-            body = {"part": part, "dimension": None, "unit": "mm", "gauge": "MT60K-1",
-                    "measured_at": stamp(n), "raw": "+      9.4362 ? A",
-                    "rejected": "fault: the counter sent a '?' fault record"}
-            items.append(("inbox/rejected", name, json.dumps(body)))
+            items.append(("inbox/rejected", name, rejected_text(part, measured_at=stamp(n))))
             continue
         # Open loop (the stream cannot depend on the kills): centred, so the law stays busy.
         value = Decimal(f"{9.435 + rng.gauss(0, 0.003):.4f}")

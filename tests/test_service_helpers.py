@@ -4,15 +4,17 @@ from __future__ import annotations
 
 import json
 import os
+import random
 import re
 import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
 from decimal import Decimal
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 # A small periphery pass in FANUC syntax: X words with decimal points, under G90.
 MASTER = """%
@@ -62,6 +64,13 @@ def record_text(part: int, dimension: Decimal | str, *, measured_at: str | None 
                        "measured_at": stamp, "raw": f"+{str(dim):>10}  =A"})
 
 
+def rejected_text(part: int, *, measured_at: str, raw: str = "+      9.4362 ? A",
+                  why: str = "fault: the counter sent a '?' fault record") -> str:
+    """What the listener writes into inbox/rejected/ for a line it refused (a fault record)."""
+    return json.dumps({"part": part, "dimension": None, "unit": "mm", "gauge": "MT60K-1",
+                       "measured_at": measured_at, "raw": raw, "rejected": why})
+
+
 def write_record(folder: Path, name: str, text: str) -> Path:
     """Atomically, as the listener does: temp file in the folder, then rename."""
     folder.mkdir(parents=True, exist_ok=True)
@@ -80,6 +89,63 @@ def wait_until(condition: Callable[[], Any], timeout: float = 10.0, what: str = 
         if time.monotonic() > deadline:
             raise AssertionError(f"timed out waiting for {what or condition}")
         time.sleep(0.005)
+
+
+def uncompensated(n: int, seed: int) -> list[Decimal]:
+    """A drifting, noisy process off target, at the gauge's 0.1 um resolution."""
+    rng = random.Random(seed)
+    return [Decimal(f"{9.4385 + 0.00004 * k + rng.gauss(0, 0.0007):.4f}") for k in range(n)]
+
+
+# How a part's reading can go missing: the listener rejected its line (a record of its own in
+# inbox/rejected/), the service finds it implausible, or no record came at all.
+Missing = Literal["rejected", "implausible", "lost"]
+
+
+@dataclass
+class Ground:
+    programs: dict[int, str] = field(default_factory=dict)  # by the part each was dropped for
+    com: dict[int, Decimal] = field(default_factory=dict)  # what each part was ground with
+
+
+def grind(root: Path, values: list[Decimal], queue: int, *,
+          missing: Mapping[int, Missing] | None = None,
+          after: Callable[[int], None] | None = None) -> Ground:
+    """Play the grinder: `queue` parts wait between grinder and gauge; each part is ground with
+    the program in the job folder at that time (the COM of its header), and that program is
+    labelled with its part. A part in `missing` gives no usable reading, so no program follows
+    it; `after(k)` runs once part k's reading was taken."""
+    done = Ground()
+    job = root / "jobs" / "O1234.nc"
+    ground = {k: values[k - 1] for k in range(1, min(queue + 1, len(values)) + 1)}
+    done.com = dict.fromkeys(ground, Decimal(0))
+    for k in range(1, len(values) + 1):
+        nxt = k + 1 + queue
+        dimension = ground.pop(k)
+        how = (missing or {}).get(k)
+        if how is None:
+            write_record(root / "inbox", f"{k:06d}.json", record_text(k, dimension))
+            header = wait_until(lambda n=nxt: (h := program_header(job)) and h[0] >= n and h,
+                                what=f"program for part {nxt}")
+            assert header[0] == nxt  # one program per decision, none skipped
+            done.programs[nxt] = job.read_text()
+        else:
+            if how != "lost":
+                folder = root / "inbox" / ("rejected" if how == "rejected" else "")
+                stamp = f"2026-12-14T10:{k // 60 % 60:02d}:{k % 60:02d}.000Z"
+                text = (rejected_text(k, measured_at=stamp) if how == "rejected"
+                        else record_text(k, "9.9990", measured_at=stamp))
+                path = write_record(folder, f"{k:06d}.json", text)
+                wait_until(lambda p=path: not p.exists(), what=f"part {k}'s record stored")
+            header = program_header(job)  # no new program: the machine keeps the last one
+            assert header is None or header[0] == nxt - 1, header
+        if nxt <= len(values):
+            com = Decimal(0) if header is None else header[1]
+            ground[nxt] = values[nxt - 1] + com
+            done.com[nxt] = com
+        if after is not None:
+            after(k)
+    return done
 
 
 class Serve:

@@ -100,9 +100,23 @@ def test_only_final_decisions_are_numbered(tmp_path):
         rid = store.add_reading(reading("a.json", 1))
         store.add_decision(rid, decision(1, 0.0, "0", final=False))
         store.add_decision(rid, decision(1, 0.002, "0.001"))
-        assert store.decision_at(0).compensation_next == 0.002
-        assert store.decision_at(1) is None
+        assert store.final_decision_up_to(1).compensation_next == 0.002
+        assert store.final_decision_up_to(0) is None
         assert store.decided(1) and not store.decided(2)
+
+
+def test_the_decision_a_part_was_ground_after_skips_parts_without_one(tmp_path):
+    with Store(tmp_path) as store, store.transaction():
+        for part, com in ((1, 0.001), (2, 0.002), (5, 0.005)):  # parts 3 and 4: no decision
+            rid = store.add_reading(reading(f"{part}.json", part))
+            store.add_decision(rid, decision(part, com, "0"))
+        store.add_reading(Reading("3.json", "c" * 64, 3, None, "rejected", "fault: '?'"))
+        store.add_reading(Reading("x.json", "d" * 64, None, None, "bad", "not JSON"))
+        found = {part: store.final_decision_up_to(part) for part in range(7)}
+        assert {p: d and d.part for p, d in found.items()} == {
+            0: None, 1: 1, 2: 2, 3: 2, 4: 2, 5: 5, 6: 5}
+        assert store.reading_reasons(3, 4) == {3: "rejected: fault: '?'"}
+        assert store.reading_reasons(1, 2) == {1: "applied", 2: "applied"}
 
 
 def test_alarm_files_follow_ack_and_resume(tmp_path):

@@ -1,0 +1,162 @@
+"""Pairing by part number, end to end: with parts queued between grinder and gauge, every
+decision learns from the compensation its part really was ground with, also after a part that
+has no usable reading (rejected by the listener, rejected by the service, never recorded), and
+across a SIGKILL and restart. The truth comes from the machine's side: the COM in the header of
+the program that was in the job folder when each part was ground."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from decimal import Decimal
+from pathlib import Path
+
+import pytest
+from test_service_helpers import (
+    Missing,
+    Serve,
+    grind,
+    history,
+    uncompensated,
+    wait_until,
+    write_profile,
+)
+
+from ncpost.laws import dec, make_law
+from ncpost.profile import Profile, load_profile
+from ncpost.store import DecisionRow, Store
+
+PARTS = 20
+GONE = 8  # the part whose reading goes missing
+
+
+def closed_loop(profile: Profile, values: list[Decimal], queue: int,
+                missing: set[int]) -> list[tuple[int, float, str, float]]:
+    """The loop as the machine runs it, the law in this process: the program made after the
+    decision on part k grinds part k+1+Q on; a part with no reading gets no decision, so it
+    drops no program and the one before stays in the job folder.
+    (part, applied, action, compensation_next) per decision."""
+    law = make_law(profile)
+    made_for: dict[int, float] = {}
+    in_folder = 0.0
+    rows = []
+    for k, value in enumerate(values, start=1):
+        in_folder = made_for.get(k, in_folder)
+        if k in missing:
+            continue
+        decision = law.update(float(value + dec(in_folder)), in_folder, part=k)
+        assert decision.action != "remeasure"
+        rows.append((k, in_folder, decision.action, decision.compensation_next))
+        made_for[k + 1 + queue] = decision.compensation_next
+    return rows
+
+
+def final_decisions(state: Path) -> list[DecisionRow]:
+    with Store(state, create=False) as store:
+        return store.final_decisions()
+
+
+def alarms(state: Path) -> list[tuple[str, int | None, str]]:
+    with Store(state, create=False) as store:
+        return [(a.kind, a.part, a.message) for a in store.alarms()]
+
+
+@pytest.mark.parametrize(("how", "queue", "restart"), [
+    ("rejected", 2, False), ("implausible", 1, False), ("lost", 2, False), ("rejected", 1, True),
+])
+def test_after_a_part_with_no_decision_each_part_learns_from_its_own_program(
+        tmp_path: Path, how: Missing, queue: int, restart: bool) -> None:
+    profile_path = write_profile(tmp_path, process={"queue": queue}, service={"hold_on": []})
+    values = uncompensated(PARTS, seed=3)
+    serve = Serve(profile_path)
+
+    def after(k: int) -> None:
+        if restart and k == GONE:  # the pairing after it comes from the store
+            serve.kill()
+            serve.start()
+
+    with serve:
+        ground = grind(tmp_path, values, queue, missing={GONE: how}, after=after)
+        gaps = serve.events("part_gap")
+        assert serve.stop() == 0
+    decided = final_decisions(tmp_path / "state")
+    assert [d.part for d in decided] == [k for k in range(1, PARTS + 1) if k != GONE]
+    # what each part was really ground with, read off the programs the machine used
+    assert [(d.part, d.applied) for d in decided] == [(d.part, float(ground.com[d.part]))
+                                                      for d in decided]
+    assert ground.com[GONE + 1 + queue] == ground.com[GONE + queue] != 0  # no program came
+    # and the whole history is the loop run with the law in this process, that part skipped
+    expected = closed_loop(load_profile(profile_path), values, queue, {GONE})
+    assert [(d.part, d.applied, d.action, d.compensation_next) for d in decided] == expected
+    assert [h["compensation_next"] for h in history(tmp_path / "state")] == [
+        row[3] for row in expected]
+
+    # the operator sees why part GONE has no decision
+    why = {"rejected": "rejected: fault: the counter sent a '?' fault record",
+           "implausible": "rejected: implausible: 9.999 further than 0.5 from desired 9.435",
+           "lost": "no reading came"}[how]
+    detail = f"no decision for part {GONE} ({why})"
+    after_gap = next(d for d in decided if d.part == GONE + 1)
+    assert after_gap.reason.endswith(f"; {detail}")
+    assert [r for r in (d.reason for d in decided) if "no decision" in r] == [after_gap.reason]
+    assert [(g["part"], g["after"], g["missing"], g["detail"]) for g in gaps] == [
+        (GONE + 1, GONE - 1, 1, detail)]
+    raised = [a for a in alarms(tmp_path / "state") if a[0] != "out_of_tolerance"]
+    if how == "lost":
+        assert raised == [("part_missing", GONE, f"{detail}, seen at part {GONE + 1}")]
+    else:  # the rejected reading's own alarm says it; no second one
+        assert [(kind, part) for kind, part, _ in raised] == [
+            ("fault" if how == "rejected" else "implausible", GONE)]
+
+
+def test_free_running_gauge_with_a_garbled_line_through_the_listener(tmp_path: Path) -> None:
+    """The shipped mode: the machine's contact triggers one line per part. The 3rd line is
+    garbled on the wire; the listener files it as part 3, so every later part keeps its number
+    and, with one part in the queue, is paired with the program made for it."""
+    queue = 1
+    values = ["9.4391", "9.4372", "9.4330", "9.4401", "9.4356", "9.4388", "9.4362", "9.4410"]
+    series = tmp_path / "series.csv"
+    series.write_text("part,dimension\n" + "".join(f"{k},{v}\n" for k, v in
+                                                 enumerate(values, start=1)))
+    profile_path = write_profile(tmp_path / "shop", process={"queue": queue},
+                                 service={"hold_on": []})
+    profile_path.write_text(profile_path.read_text() + '[gauge]\nmode = "free"\n')
+    emulate = subprocess.Popen(
+        [sys.executable, "-m", "ncpost", "gauge", "emulate", "--series", str(series),
+         "--interval", "0.15", "--fault", "3=garbled", "--profile", str(profile_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        port = emulate.stdout.readline().strip()
+        with Serve(profile_path, "--port", port) as serve:
+            wait_until(lambda: len(serve.events("drop")) == len(values) - 1, timeout=20,
+                       what="a program per good reading")
+            rejected = serve.events("gauge.rejected")
+            assert serve.stop() == 0
+    finally:
+        emulate.kill()
+        emulate.wait(10)
+    state = tmp_path / "shop" / "state"
+    assert [(e["part"], e["reason"], e["part_used"]) for e in rejected] == [
+        (3, "garbled", True)]
+    decided = final_decisions(state)
+    good = [(k, v) for k, v in enumerate(values, start=1) if k != 3]
+    assert [(d.part, dec(d.measured)) for d in decided] == [(k, Decimal(v)) for k, v in good]
+    # the program dropped after part k grinds part k+1+Q; part 3 dropped none
+    com_after = {d.part: d.compensation_next for d in decided}
+    law = make_law(load_profile(profile_path))
+    for d in decided:
+        earlier = [k for k in com_after if k <= d.part - 1 - queue]
+        applied = com_after[max(earlier)] if earlier else 0.0
+        expected = law.update(float(Decimal(values[d.part - 1])), applied, part=d.part)
+        assert (d.part, d.applied, d.compensation_next) == (
+            d.part, applied, expected.compensation_next)
+    assert decided[3].applied == com_after[2]  # part 5: after part 3's gap, part 2's program
+    assert decided[2].reason.endswith("; no decision for part 3 (rejected: garbled: value "
+                                      "field '    9.433p' is not a right-aligned number)")
+    (alarm,) = [a for a in alarms(state) if a[0] == "fault"]
+    assert alarm[1] == 3 and "garbled" in alarm[2]
+    hist = json.loads(subprocess.run(
+        [sys.executable, "-m", "ncpost", "history", "--state", str(state), "--json"],
+        capture_output=True, text=True, check=True).stdout)
+    assert [h["part"] for h in hist] == [k for k, _ in good]
