@@ -29,6 +29,9 @@ from ncpost.store import DecisionRow, Store
 
 PARTS = 20
 GONE = 8  # the part whose reading goes missing
+# A dead band this narrow changes the compensation at most parts, so a part paired with the
+# program of its neighbour shows (asserted below, not assumed).
+LAW = {"e_lim": 0.0001}
 
 
 def closed_loop(profile: Profile, values: list[Decimal], queue: int,
@@ -67,7 +70,8 @@ def alarms(state: Path) -> list[tuple[str, int | None, str]]:
 ])
 def test_after_a_part_with_no_decision_each_part_learns_from_its_own_program(
         tmp_path: Path, how: Missing, queue: int, restart: bool) -> None:
-    profile_path = write_profile(tmp_path, process={"queue": queue}, service={"hold_on": []})
+    profile_path = write_profile(tmp_path, process={"queue": queue}, service={"hold_on": []},
+                                 law_params=LAW)
     values = uncompensated(PARTS, seed=3)
     serve = Serve(profile_path)
 
@@ -85,7 +89,9 @@ def test_after_a_part_with_no_decision_each_part_learns_from_its_own_program(
     # what each part was really ground with, read off the programs the machine used
     assert [(d.part, d.applied) for d in decided] == [(d.part, float(ground.com[d.part]))
                                                       for d in decided]
-    assert ground.com[GONE + 1 + queue] == ground.com[GONE + queue] != 0  # no program came
+    assert ground.com[GONE + 1 + queue] == ground.com[GONE + queue]  # no program came
+    # after it, a pairing one part off (by the count of decisions) would differ here
+    assert sum(ground.com[m] != ground.com[m - 1] for m in range(GONE + 2 + queue, PARTS)) >= 5
     # and the whole history is the loop run with the law in this process, that part skipped
     expected = closed_loop(load_profile(profile_path), values, queue, {GONE})
     assert [(d.part, d.applied, d.action, d.compensation_next) for d in decided] == expected
@@ -120,7 +126,7 @@ def test_free_running_gauge_with_a_garbled_line_through_the_listener(tmp_path: P
     series.write_text("part,dimension\n" + "".join(f"{k},{v}\n" for k, v in
                                                  enumerate(values, start=1)))
     profile_path = write_profile(tmp_path / "shop", process={"queue": queue},
-                                 service={"hold_on": []})
+                                 service={"hold_on": []}, law_params=LAW)
     profile_path.write_text(profile_path.read_text() + '[gauge]\nmode = "free"\n')
     emulate = subprocess.Popen(
         [sys.executable, "-m", "ncpost", "gauge", "emulate", "--series", str(series),
@@ -152,6 +158,7 @@ def test_free_running_gauge_with_a_garbled_line_through_the_listener(tmp_path: P
         assert (d.part, d.applied, d.compensation_next) == (
             d.part, applied, expected.compensation_next)
     assert decided[3].applied == com_after[2]  # part 5: after part 3's gap, part 2's program
+    assert len(set(com_after.values())) >= 5  # a pairing one part off would show
     assert decided[2].reason.endswith("; no decision for part 3 (rejected: garbled: value "
                                       "field '    9.433p' is not a right-aligned number)")
     (alarm,) = [a for a in alarms(state) if a[0] == "fault"]

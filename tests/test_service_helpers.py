@@ -34,13 +34,14 @@ HEADER = re.compile(r"NCPOST PART=(\d+) COM=(\S+) OFFSET=(\S+) LAW=(\w+)")
 
 
 def write_profile(folder: Path, *, service: dict[str, Any] | None = None,
-                  process: dict[str, Any] | None = None, law: str = "smtilc") -> Path:
+                  process: dict[str, Any] | None = None, law: str = "smtilc",
+                  law_params: dict[str, Any] | None = None) -> Path:
     """A profile beside its master program; paths in it are relative to it."""
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "master.nc").write_text(MASTER)
     sections = {
         "process": {"desired": 9.435, "tolerance": 0.005, "queue": 0, **(process or {})},
-        "law": {"name": law},
+        "law": {"name": law, **(law_params or {})},
         "nc": {"dialect": "fanuc", "master": "master.nc", "program_name": "O1234",
                "extension": ".nc"},
         "service": {"inbox": "inbox", "jobs": "jobs", "state": "state", "settle": 0.3,
