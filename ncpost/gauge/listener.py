@@ -204,7 +204,7 @@ class Listener:
 
     Request mode sends STX and waits `timeout` for a line, `retries` more times (each retry sends
     DC1 first, which frees a counter a stray XOFF has paused). Free mode takes lines as they come,
-    each a new part, except while a re-measure is out (see `request_remeasure`).
+    each a new part, bad ones too, except while a re-measure is out (see `request_remeasure`).
     """
 
     def __init__(self, profile: Profile, port: str, inbox: Path, *,
@@ -258,10 +258,10 @@ class Listener:
     def request_remeasure(self, part: int, timeout: float) -> Path | None:
         """Ask the counter for another reading of `part` now, by STX (retried as a reading is).
 
-        Returns the new record (same part number) or None: not running, no usable reading within
-        `timeout`. If the STX is out when the time is up, it waits for the loop to let go of it
-        (a read quantum, or the rest of a line that began), so a reading is never written for a
-        re-measure after None was returned.
+        Returns the new record (same part number) or None: not running, an implausible answer,
+        no usable reading within `timeout`. If the STX is out when the time is up, it waits for
+        the loop to let go of it (a read quantum, or the rest of a line that began), so a reading
+        is never written for a re-measure after None was returned.
 
         Free mode works too, because the counter answers STX in any mode, but a line cannot say
         why it was sent: lines already read or on their way when the STX goes out are taken as
@@ -606,4 +606,5 @@ class Listener:
         return None
 
 
-__all__ = ["Listener", "PartCounter", "QUANTUM", "STX", "state_path", "write_record"]
+__all__ = ["Listener", "PartCounter", "QUANTUM", "STX", "rejection_uses_part", "state_path",
+           "write_record"]
