@@ -18,9 +18,12 @@ from test_service_helpers import (
     Serve,
     grind,
     history,
+    record_text,
+    rejected_text,
     uncompensated,
     wait_until,
     write_profile,
+    write_record,
 )
 
 from ncpost.laws import dec, make_law
@@ -167,3 +170,28 @@ def test_free_running_gauge_with_a_garbled_line_through_the_listener(tmp_path: P
         [sys.executable, "-m", "ncpost", "history", "--state", str(state), "--json"],
         capture_output=True, text=True, check=True).stdout)
     assert [h["part"] for h in hist] == [k for k, _ in good]
+
+
+def test_a_longer_gap_names_each_part_and_alarms_for_those_with_no_reading(
+        tmp_path: Path) -> None:
+    inbox = tmp_path / "inbox"
+    with Serve(write_profile(tmp_path, service={"hold_on": []})) as serve:
+        write_record(inbox, "1.json", record_text(1, "9.4360"))
+        write_record(inbox / "rejected", "3.json",
+                     rejected_text(3, measured_at="2026-12-14T10:00:03.000Z"))
+        wait_until(lambda: serve.events("drop") and serve.events("alarm"), what="1 and 3")
+        write_record(inbox, "6.json", record_text(6, "9.4355"))  # 2, 4, 5: nothing came
+        wait_until(lambda: len(serve.events("drop")) == 2, what="part 6")
+        write_record(inbox, "7.json", record_text(7, "9.4352"))
+        wait_until(lambda: len(serve.events("drop")) == 3, what="part 7")
+        gaps = [(e["part"], e["after"], e["missing"]) for e in serve.events("part_gap")]
+    detail = ("no decision for parts 2-5 (2: no reading came; 3: rejected: fault: the counter "
+              "sent a '?' fault record; 4: no reading came; 5: no reading came)")
+    reasons = [h["reason"] for h in history(tmp_path / "state")]
+    assert [r.endswith(f"; {detail}") for r in reasons] == [False, True, False]
+    assert gaps == [(6, 1, 4)]
+    found = [(kind, part, message) for kind, part, message in alarms(tmp_path / "state")]
+    assert found == [("fault", 3, "part 3: fault: the counter sent a '?' fault record"),
+                     ("part_missing", 2, f"{detail}, seen at part 6")]
+    with Store(tmp_path / "state", create=False) as store:  # part 7 followed part 6: cleared
+        assert all(a.cleared_at is not None for a in store.alarms())

@@ -222,3 +222,26 @@ def test_remeasure_through_the_real_gauge_free_running(tmp_path):
     parts = [e["part"] for e in gauge_log if e["event"] == "gauge.reading"]
     assert parts == [1, 1, 2]
     assert len(emulator.sent) == 3  # part 1, its re-measure, part 2
+
+
+def test_a_gap_before_a_remeasured_part_is_told_once_by_its_final_decision(tmp_path):
+    inbox = tmp_path / "inbox"
+
+    def gauge_again(part: int, timeout: float) -> Path | None:
+        return write_record(inbox, f"{part:06d}-again.json", record_text(part, "9.4362"))
+
+    with Running(tmp_path, gauge_again) as run:
+        write_record(inbox, "000001.json", record_text(1, "9.4390"))
+        wait_until(lambda: run.events("drop"), what="part 1")
+        write_record(inbox, "000003.json", record_text(3, "9.4450"))  # part 2 never came
+        wait_until(lambda: len(run.events("drop")) == 2, what="part 3")
+        gaps = [(e["part"], e["after"], e["missing"]) for e in run.events("part_gap")]
+    with Store(tmp_path / "state", create=False) as store:
+        rows = [(h["part"], h["action"], h["reason"]) for h in store.history()]
+        alarms = [(a.kind, a.part, a.message, a.cleared_at) for a in store.alarms()]
+    assert [(part, action) for part, action, _ in rows] == [
+        (1, "compensate"), (3, "remeasure"), (3, "hold")]
+    note = "no decision for part 2 (no reading came)"
+    assert [reason.endswith(f"; {note}") for _, _, reason in rows] == [False, False, True]
+    assert gaps == [(3, 1, 1)]
+    assert alarms == [("part_missing", 2, f"{note}, seen at part 3", None)]
