@@ -6,9 +6,6 @@ the program that was in the job folder when each part was ground."""
 
 from __future__ import annotations
 
-import json
-import subprocess
-import sys
 from decimal import Decimal
 from pathlib import Path
 
@@ -16,6 +13,7 @@ import pytest
 from test_service_helpers import (
     Missing,
     Serve,
+    emulated_gauge,
     grind,
     history,
     record_text,
@@ -24,6 +22,7 @@ from test_service_helpers import (
     wait_until,
     write_profile,
     write_record,
+    write_series,
 )
 
 from ncpost.laws import dec, make_law
@@ -125,26 +124,16 @@ def test_free_running_gauge_with_a_garbled_line_through_the_listener(tmp_path: P
     and, with one part in the queue, is paired with the program made for it."""
     queue = 1
     values = ["9.4391", "9.4372", "9.4330", "9.4401", "9.4356", "9.4388", "9.4362", "9.4410"]
-    series = tmp_path / "series.csv"
-    series.write_text("part,dimension\n" + "".join(f"{k},{v}\n" for k, v in
-                                                 enumerate(values, start=1)))
+    series = write_series(tmp_path / "series.csv", values)
     profile_path = write_profile(tmp_path / "shop", process={"queue": queue},
                                  service={"hold_on": []}, law_params=LAW)
     profile_path.write_text(profile_path.read_text() + '[gauge]\nmode = "free"\n')
-    emulate = subprocess.Popen(
-        [sys.executable, "-m", "ncpost", "gauge", "emulate", "--series", str(series),
-         "--interval", "0.15", "--fault", "3=garbled", "--profile", str(profile_path)],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-    try:
-        port = emulate.stdout.readline().strip()
-        with Serve(profile_path, "--port", port) as serve:
-            wait_until(lambda: len(serve.events("drop")) == len(values) - 1, timeout=20,
-                       what="a program per good reading")
-            rejected = serve.events("gauge.rejected")
-            assert serve.stop() == 0
-    finally:
-        emulate.kill()
-        emulate.wait(10)
+    with emulated_gauge(series, "--interval", "0.15", "--fault", "3=garbled", "--profile",
+                        str(profile_path)) as port, Serve(profile_path, "--port", port) as serve:
+        wait_until(lambda: len(serve.events("drop")) == len(values) - 1, timeout=20,
+                   what="a program per good reading")
+        rejected = serve.events("gauge.rejected")
+        assert serve.stop() == 0
     state = tmp_path / "shop" / "state"
     assert [(e["part"], e["reason"], e["part_used"]) for e in rejected] == [
         (3, "garbled", True)]
@@ -166,10 +155,7 @@ def test_free_running_gauge_with_a_garbled_line_through_the_listener(tmp_path: P
                                       "field '    9.433p' is not a right-aligned number)")
     (alarm,) = [a for a in alarms(state) if a[0] == "fault"]
     assert alarm[1] == 3 and "garbled" in alarm[2]
-    hist = json.loads(subprocess.run(
-        [sys.executable, "-m", "ncpost", "history", "--state", str(state), "--json"],
-        capture_output=True, text=True, check=True).stdout)
-    assert [h["part"] for h in hist] == [k for k, _ in good]
+    assert [h["part"] for h in history(state)] == [k for k, _ in good]
 
 
 def test_a_longer_gap_names_each_part_and_alarms_for_those_with_no_reading(

@@ -9,7 +9,6 @@ import shutil
 import signal
 import stat
 import time
-from decimal import Decimal
 from pathlib import Path
 
 import pytest
@@ -26,17 +25,13 @@ from test_service_helpers import (
     wait_until,
     write_profile,
     write_record,
+    write_series,
     x_values,
 )
 
 from ncpost.gcode import header_comment, rewrite_lines
 from ncpost.laws import dec, make_law
 from ncpost.profile import load_profile
-
-
-def write_series(path: Path, values: list[Decimal]) -> None:
-    path.write_text("part,dimension\n" + "".join(f"{k},{v}\n" for k, v in
-                                                 enumerate(values, start=1)))
 
 
 @pytest.mark.parametrize(("law", "queue", "parts"), [("smtilc", 0, 100), ("ptype", 1, 40)])

@@ -3,34 +3,29 @@ watcher and the drop together, as docs/service.md shows them."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from decimal import Decimal
 
-from test_service_helpers import Serve, history, program_header, wait_until, write_profile
+from test_service_helpers import (
+    Serve,
+    emulated_gauge,
+    history,
+    program_header,
+    wait_until,
+    write_profile,
+    write_series,
+)
 
 
 def test_serve_with_an_emulated_gauge(tmp_path):
     values = ["9.4391", "9.4372", "9.4330", "9.4401", "9.4356", "9.4388", "9.4362", "9.4410"]
-    series = tmp_path / "series.csv"
-    series.write_text("part,dimension\n" + "".join(f"{k},{v}\n" for k, v in
-                                                 enumerate(values, start=1)))
+    series = write_series(tmp_path / "series.csv", values)
     profile = write_profile(tmp_path / "shop", service={"hold_on": []})
-    emulate = subprocess.Popen(
-        [sys.executable, "-m", "ncpost", "gauge", "emulate", "--series", str(series),
-         "--on-request", "--profile", str(profile)], stdout=subprocess.PIPE,
-        stderr=subprocess.DEVNULL, text=True)
-    try:
-        port = emulate.stdout.readline().strip()
-        assert port.startswith("/dev/")
-        with Serve(profile, "--port", port) as serve:
-            wait_until(lambda: len(serve.events("drop")) == len(values), timeout=20,
-                       what="a program per reading")
-            readings = serve.events("gauge.reading")
-            assert serve.stop() == 0
-    finally:
-        emulate.kill()
-        emulate.wait(10)
+    with emulated_gauge(series, "--on-request", "--profile", str(profile)) as port, \
+            Serve(profile, "--port", port) as serve:
+        wait_until(lambda: len(serve.events("drop")) == len(values), timeout=20,
+                   what="a program per reading")
+        readings = serve.events("gauge.reading")
+        assert serve.stop() == 0
     assert [r["dimension"] for r in readings] == values
     hist = history(tmp_path / "shop" / "state")
     assert [h["part"] for h in hist] == list(range(1, len(values) + 1))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import random
@@ -10,7 +11,7 @@ import signal
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from decimal import Decimal
 from pathlib import Path
@@ -96,6 +97,30 @@ def uncompensated(n: int, seed: int) -> list[Decimal]:
     """A drifting, noisy process off target, at the gauge's 0.1 um resolution."""
     rng = random.Random(seed)
     return [Decimal(f"{9.4385 + 0.00004 * k + rng.gauss(0, 0.0007):.4f}") for k in range(n)]
+
+
+def write_series(path: Path, values: Sequence[Decimal | str]) -> Path:
+    """A replay series (and the emulator's source): `part,dimension`, parts from 1."""
+    path.write_text("part,dimension\n" + "".join(f"{k},{v}\n" for k, v in
+                                                 enumerate(values, start=1)))
+    return path
+
+
+@contextlib.contextmanager
+def emulated_gauge(series: Path, *args: str) -> Iterator[str]:
+    """`ncpost gauge emulate --series SERIES ARGS` in a subprocess, on its own pseudo-terminal;
+    yields the device to give `ncpost serve --port`."""
+    emulate = subprocess.Popen(
+        [sys.executable, "-m", "ncpost", "gauge", "emulate", "--series", str(series), *args],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    try:
+        assert emulate.stdout is not None
+        port = emulate.stdout.readline().strip()
+        assert port.startswith("/dev/"), port
+        yield port
+    finally:
+        emulate.kill()
+        emulate.wait(10)
 
 
 # How a part's reading can go missing: the listener rejected its line (a record of its own in
