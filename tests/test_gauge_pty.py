@@ -327,6 +327,24 @@ def test_a_line_that_stops_halfway_is_rejected_not_guessed(tmp_path: Path,
     assert [r["part"] for r in counter.files()] == [2]  # free mode: the cut line was part 1
 
 
+def test_the_rest_of_a_line_paused_halfway_is_not_taken_for_another_part(
+        tmp_path: Path, pty_pair: Any) -> None:
+    # A stray XOFF pauses the counter mid-line: the start goes stale and is rejected, the rest
+    # comes after the listener's DC1. One part, one number; the next line is the next part.
+    master, _ = pty_pair
+    with Counter(tmp_path, *pty_pair) as counter:
+        counter.send(b"+    9.43")
+        counter.wait(rejected=1)
+        assert read_master(master, 1) == DC1
+        counter.send(b"62  =A\r\n")
+        counter.send(format_line(Decimal("9.4363")))
+        counter.wait(accepted=1, rejected=2)
+    bad = counter.files("rejected")
+    assert [(r["part"], r["raw"], r["rejected"].split(":")[0]) for r in bad] == [
+        (1, "+    9.43", "unterminated"), (1, "62  =A", "short")]
+    assert [(r["part"], r["dimension"]) for r in counter.files()] == [(2, 9.4363)]
+
+
 def test_garbage_of_every_kind_is_counted_and_the_next_line_still_read(
         tmp_path: Path, pty_pair: Any) -> None:
     garbage = [b"x" * 200 + b"\r\n", b"+    9.4\xb362  =A\r\n", b"9.4362\r\n",

@@ -52,6 +52,7 @@ LogFn = Callable[[dict[str, Any]], None]
 PORT_ERRORS = (serial.SerialException, OSError, termios.error)
 LINE_KEEP = 80  # bytes of a run without CR LF kept for the rejected record
 STATE_FILE = "gauge-state.json"
+SIGNS = (b"+", b"-")  # a whole line starts with its sign; the rest of a cut one cannot
 
 
 def write_record(inbox: Path, record: MeasurementRecord, seq: int) -> Path:
@@ -229,6 +230,7 @@ class Listener:
         self._answering = True
         self._stop = threading.Event()
         self._on_display: int | None = None  # free mode: the part the counter still shows
+        self._cut: int | None = None  # the part whose line went stale unfinished just before
 
     @property
     def stats(self) -> dict[str, int]:
@@ -372,6 +374,7 @@ class Listener:
             self._frames.clear()
             self._last_byte = time.monotonic()
             self._on_display = None  # lines may have gone unread while the port was away
+            self._cut = None
             self.connected.set()
             self._emit("gauge.connected", port=self.port, mode=self._gauge.mode)
             return port
@@ -530,10 +533,17 @@ class Listener:
         if part is None:  # a new part's line, even a bad one, takes the display
             self._on_display = None
         when = datetime.now(UTC)
+        cut, self._cut = self._cut, None
         try:
             reading = parse_line(frame)
         except RecordError as exc:
-            self._reject(part, None, exc.raw, str(exc), when)
+            if part is None and cut is not None and not frame.startswith(SIGNS):
+                # the rest of the line cut off just before (a counter paused mid-line by a stray
+                # XOFF goes on after our DC1): that line's part, not a new one
+                part = cut
+            numbered = self._reject(part, None, exc.raw, str(exc), when)
+            if exc.kind == "unterminated":
+                self._cut = numbered
             return None, False
         if reading.fault:
             self._reject(part, None, reading.raw, "fault: the counter sent a '?' fault record",
@@ -559,20 +569,22 @@ class Listener:
         return path, True
 
     def _reject(self, part: int | None, value: Decimal | None, raw: str, why: str,
-                when: datetime) -> None:
+                when: datetime) -> int | None:
         """Keep a rejected line aside, numbered as `rejection_uses_part` says: a re-measure's
-        answer has its part's number, a new part's line its own or the one the retry will use."""
+        answer has its part's number, a new part's line its own or the one the retry will use.
+        Returns that number (None if the record could not be written before a stop)."""
         kind = why.split(":", 1)[0]
         uses_part = part is None and rejection_uses_part(self._gauge.mode, kind)
         kept = self._keep(lambda candidate: MeasurementRecord(
             candidate if part is None else part, value, self._unit, self._gauge.name, when, raw,
             rejected=why), new_part=uses_part)
         if kept is None:
-            return
+            return None
         record, seq, path = kept
         self._count("rejected", f"rejected.{kind}")
         self._emit("gauge.rejected", part=record.part, seq=seq, reason=kind, why=why, raw=raw,
                    part_used=uses_part or part is not None, path=str(path))
+        return record.part
 
     def _keep(self, build: Callable[[int], MeasurementRecord], *,
               new_part: bool) -> tuple[MeasurementRecord, int, Path] | None:
