@@ -241,7 +241,9 @@ def format_timestamp(moment: datetime) -> str:
 class MeasurementRecord:
     """One reading as a file: accepted into the inbox, or kept in rejected/ with the reason.
 
-    `part` of a rejected reading is the number it would have had; it is not used up.
+    `part` of a rejected reading is its part's number where the line stood for a part (free
+    mode, or an implausible answer in request mode: see `listener.rejection_uses_part`), so the
+    next part is numbered on; otherwise the number the part would have had, left for the retry.
     """
 
     part: int
