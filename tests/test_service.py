@@ -151,7 +151,8 @@ def test_rejected_implausible_and_bad_records_alarm_and_never_reach_the_law(tmp_
         write_record(inbox, "000003.json", "this is not JSON")
         wait_until(lambda: len(alarm_files(state)) == 3, what="three alarms")
         write_record(inbox, "000004.json", record_text(4, "9.4371"))
-        wait_until(lambda: serve.events("drop"), what="a good part")
+        # the record is archived after its program is dropped: wait for both
+        wait_until(lambda: (state / "archive" / "000004.json").exists(), what="a good part")
         cleared = {e["kind"] for e in serve.events("alarm_cleared")}
     assert [(a["kind"], a["part"]) for a in alarm_files(state)] == [
         ("fault", 1), ("implausible", 2), ("bad_record", None)]
