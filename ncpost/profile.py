@@ -69,7 +69,8 @@ class Gauge(_Section):
     bytesize: Literal[5, 6, 7, 8] = 7
     parity: Literal["N", "E", "O", "M", "S"] = "E"
     stopbits: Literal[1, 1.5, 2] = 2
-    mode: Literal["request", "free"] = "request"
+    # The shipped profiles' mode, so a missing profile file changes nothing (see load_profile).
+    mode: Literal["request", "free"] = "free"
     timeout: float = Field(1.0, gt=0)
     retries: int = Field(3, ge=0)
     range_min: float = 0.0
@@ -181,7 +182,11 @@ def resolve_profile_path(name_or_path: str | Path) -> Path:
 
 
 def load_profile(name_or_path: str | Path | None = None) -> Profile:
-    """Load and validate a profile; None gives the paper's insert grinder."""
+    """Load and validate a profile; None gives the paper's insert grinder.
+
+    Without the shipped file (a wheel installed without machine_profiles/), the built-in
+    defaults stand in: they are the same profile but for the master program, which `serve`
+    then asks for (tests/test_profile.py keeps them equal)."""
     if name_or_path is None:
         shipped = PROFILE_DIR / f"{DEFAULT_PROFILE_NAME}.toml"
         if not shipped.exists():
