@@ -3,8 +3,9 @@
 The shipped suite is one draw of each model (fixed seeds). This runs the same four models
 (wheel wear, thermal warm-up, gauge outliers, random walk) with other seeds, at plant gains
 0.5, 1 and 2 and with 0, 1 and 2 parts in the queue, and prints each law's bad parts after
-the first, summed, and how often `robust` has no more bad parts than the best other
-compensating law on a single run.
+the first, summed, and, for every compensating law, how often on a single run it has no more
+bad parts than the best of the other compensating laws and a largest error no bigger than the
+paper's law (`smtilc`): issue 7's per-scenario goals, asked of fresh draws instead of one.
 
     .venv/bin/python bench/bench_fresh_seeds.py [--seeds 100:115] [--scatter 0.001]
         [--gains 0.5,1,2] [--queues 0,1,2]
@@ -42,31 +43,40 @@ def main() -> None:
     first, last = (int(x) for x in args.seeds.split(":"))
     scenarios.SCATTER = args.scatter
     profile = load_profile()
-    peers = [law for law in LAWS if law not in ("none", "robust")]
+    compensating = [law for law in LAWS if law != "none"]
     total: dict[str, int] = defaultdict(int)
     by_model: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
-    no_worse = runs = 0
+    no_worse: dict[str, int] = defaultdict(int)
+    max_ok: dict[str, int] = defaultdict(int)
+    runs = 0
     for model, make in MODELS.items():
         for seed in range(first, last):
             series = make(seed=seed)
             for gain in gains:
                 for queue in queues:
-                    bad = {}
+                    bad, largest = {}, {}
                     for law in LAWS:
                         result = replay(series, bench_law(profile, law), gain=gain, queue=queue)
                         summary = result.summary()
                         bad[law] = out_of_tolerance(summary)
+                        largest[law] = summary["max_abs_error_after_first"]
                         total[law] += bad[law]
                         by_model[model][law] += bad[law]
                     runs += 1
-                    no_worse += bad["robust"] <= min(bad[law] for law in peers)
+                    for law in compensating:
+                        others = (bad[o] for o in compensating if o != law)
+                        no_worse[law] += bad[law] <= min(others)
+                        max_ok[law] += largest[law] <= largest["smtilc"]
     print(f"seeds {first}..{last - 1}, scatter {args.scatter * 1000:g} um, gains {args.gains}, "
           f"queues {args.queues}: {runs} runs per law")
     print(f"{'bad parts after the first':28s}" + "".join(f"{law:>9s}" for law in LAWS))
     for model, row in by_model.items():
         print(f"{model:28s}" + "".join(f"{row[law]:9d}" for law in LAWS))
     print(f"{'total':28s}" + "".join(f"{total[law]:9d}" for law in LAWS))
-    print(f"robust no worse than the best other compensating law: {no_worse}/{runs} runs")
+    print(f"{'runs no worse than the best other':28s}{'':9s}"
+          + "".join(f"{no_worse[law]:9d}" for law in compensating))
+    print(f"{'runs largest error <= smtilc':28s}{'':9s}"
+          + "".join(f"{max_ok[law]:9d}" for law in compensating))
 
 
 if __name__ == "__main__":
