@@ -19,7 +19,7 @@ from test_service_helpers import (
 def test_serve_with_an_emulated_gauge(tmp_path):
     values = ["9.4391", "9.4372", "9.4330", "9.4401", "9.4356", "9.4388", "9.4362", "9.4410"]
     series = write_series(tmp_path / "series.csv", values)
-    profile = write_profile(tmp_path / "shop", service={"hold_on": []})
+    profile = write_profile(tmp_path / "shop", service={"hold_on": []}, gauge={"mode": "request"})
     with emulated_gauge(series, "--on-request", "--profile", str(profile)) as port, \
             Serve(profile, "--port", port) as serve:
         wait_until(lambda: len(serve.events("drop")) == len(values), timeout=20,

@@ -36,7 +36,8 @@ HEADER = re.compile(r"NCPOST PART=(\d+) COM=(\S+) OFFSET=(\S+) LAW=(\w+)")
 
 def write_profile(folder: Path, *, service: dict[str, Any] | None = None,
                   process: dict[str, Any] | None = None, law: str = "smtilc",
-                  law_params: dict[str, Any] | None = None) -> Path:
+                  law_params: dict[str, Any] | None = None,
+                  gauge: dict[str, Any] | None = None) -> Path:
     """A profile beside its master program; paths in it are relative to it."""
     folder.mkdir(parents=True, exist_ok=True)
     (folder / "master.nc").write_text(MASTER)
@@ -47,6 +48,7 @@ def write_profile(folder: Path, *, service: dict[str, Any] | None = None,
                "extension": ".nc"},
         "service": {"inbox": "inbox", "jobs": "jobs", "state": "state", "settle": 0.3,
                     "drop_retry_min": 0.1, "drop_retry_max": 0.4, **(service or {})},
+        **({"gauge": gauge} if gauge else {}),
     }
     lines = []
     for name, values in sections.items():
