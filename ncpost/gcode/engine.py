@@ -175,15 +175,17 @@ class Rewriter:
         if chunk is None:
             count = scan.lines
         plain_end = count if text.endswith("\n") else count - 1
-        plan: list[tuple[int, int] | list[str]] = []  # plain runs (start, end) or slow output
+        # plain runs (start, end, shifted) or the slow path's output
+        plan: list[tuple[int, int, bool] | list[str]] = []
         factors = np.zeros(count, dtype=np.int64)
         i = 0
         while i < count:
             if self._fast_allowed():
-                j = scan.run_end(i, plain_end, self.in_cycle, self.modes.arc == "abs")
+                absolute = self._absolute_factor()
+                variant = (self.in_cycle, self.modes.arc == "abs", absolute is None)
+                j = scan.run_end(i, plain_end, variant)
                 if j > i:
-                    factors[i:j] = self._plain_run(scan, i, j)
-                    plan.append((i, j))
+                    plan.append((i, j, self._plain_run(scan, i, j, absolute, factors)))
                     self.lineno += j - i
                     i = j
                     continue
@@ -195,10 +197,10 @@ class Rewriter:
         for item in plan:
             if isinstance(item, list):
                 yield from item
-            elif shifted is None or not factors[item[0]]:
-                yield scan.run_text(*item)
+            elif shifted is None or not item[2]:
+                yield scan.run_text(item[0], item[1])
             else:
-                yield shifted.run(*item)
+                yield shifted.run(item[0], item[1])
 
     def _fast_allowed(self) -> bool:
         if self.modes.distance is None:
@@ -206,23 +208,46 @@ class Rewriter:
         # until an absolute X has moved the axis into the shifted frame
         return not (self.unshifted_position and self.modes.distance == "abs" and self.coordinates)
 
-    def _plain_run(self, scan: ChunkScan, start: int, end: int) -> int:
-        """Bookkeeping for a plain run of lines; returns the factor its X values shift by."""
+    def _absolute_factor(self) -> int | None:
+        """The factor of an `X=AC(..)` in a plain run; None where such a line must take the
+        slow path: from an unshifted position (the arc rule needs its motion) or where the
+        slow path refuses it (DIAM90 without G90)."""
+        if not self.coordinates:
+            return 0
+        if self.unshifted_position:
+            return None
+        try:
+            return self._factor(XRef(0, 0, "0", "ac"), self.modes)
+        except BadInput:
+            return None
+
+    def _plain_run(self, scan: ChunkScan, start: int, end: int, absolute: int | None,
+                   factors: np.ndarray) -> bool:
+        """Bookkeeping for a plain run of lines: sets the factor each X value shifts by in
+        `factors` (a plain line has at most one), returns whether any value shifts."""
         self.last_ended = True
         last_motion = scan.last_motion(start, end)
         if last_motion is not None:
             self.motion = "arc" if last_motion in "23" else "line"
-        if not scan.has_x(start, end):
-            return 0
+        lines, form, ac = scan.x_words(start, end)
+        if not lines.size:
+            return False
         if self.x_modes is None:
             self.x_modes = self.modes
-        factor = self._factor(XRef(0, 0, "0"), self.modes) if self.coordinates else 0
-        if factor:
+        if not self.coordinates:
+            return False
+        factor = self._factor(XRef(0, 0, "0"), self.modes)  # X<number> under these modes
+        # X=IC(..) never shifts; X=AC(..) only reaches here with its factor known
+        line_factors = np.where(form, np.where(ac, absolute or 0, 0), factor)
+        factors[lines] = line_factors
+        shifted = bool(line_factors.any())
+        if shifted:
             self.shiftable = True
             self.unshifted_position = False
             if self.shifted_at is None:
-                self.shifted_at = self.lineno + 1
-        return factor
+                first = int(lines[np.flatnonzero(line_factors)[0]])
+                self.shifted_at = self.lineno + 1 + first - start
+        return shifted
 
     def _shifter(self, factor: int) -> Shifter:
         shifter = self._shifters.get(factor)

@@ -6,7 +6,8 @@ big programs, so a chunk of lines is handled at once:
 
 - structure: each line's *skeleton* (every digit replaced by 9) is checked once against the
   dialect's plain-line pattern and remembered; a line is structurally plain iff its skeleton is
-  (the skeleton keeps every character but the digits' values);
+  (the skeleton keeps every character but the digits' values). SINUMERIK's `X=AC(<number>)`
+  and `X=IC(<number>)` are plain too: they set no mode, only their own line's factor;
 - G values, which the skeleton hides, are checked with numpy;
 - shifting: a shift of a few microns changes only the last few digits of a value, so those are
   added with numpy for all X values of the chunk at once; a carry, a borrow, or any value the
@@ -35,40 +36,43 @@ _NUMBER = re.compile(r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)")
 _LIMIT = 20000  # remembered skeletons per state; cleared when full
 
 
+Variant = tuple[bool, bool, bool]  # (no G: canned cycle, no I: G90.1, no X=AC: see engine)
+
+
 class Skeletons:
-    """Which line skeletons are plain, per state variant (no G in a canned cycle, no I under
-    G90.1)."""
+    """Which line skeletons are plain, per state variant (`Variant`)."""
 
     def __init__(self, structure: re.Pattern[str], ignore_case: bool) -> None:
         self.structure = structure
         self.ignore_case = ignore_case
-        self._plain: dict[tuple[bool, bool], set[str]] = {}
-        self._not_plain: dict[tuple[bool, bool], set[str]] = {}
+        self._plain: dict[Variant, set[str]] = {}
+        self._not_plain: dict[Variant, set[str]] = {}
 
-    def plain(self, skeleton: str, no_g: bool, no_i: bool) -> bool:
+    def plain(self, skeleton: str, variant: Variant) -> bool:
         if not self.structure.fullmatch(skeleton):
             return False
+        no_g, no_i, no_ac = variant
         upper = skeleton.upper() if self.ignore_case else skeleton
-        if upper.count("X") > 1 or (no_g and "G" in upper):
+        if upper.count("X") > 1 or (no_g and "G" in upper) or (no_ac and "X=A" in upper):
             return False
         if no_i and re.search(r"I[-+.\d]", upper):
             return False
-        value = re.search(r"X([-+.\d]*)", upper)
+        value = re.search(r"X(?:=[AI]C\()?([-+.\d]*)", upper)
         return value is None or len(value.group(1)) < WINDOW - 1
 
-    def not_plain(self, text: str, lines: list[str], offsets: np.ndarray, no_g: bool,
-                  no_i: bool) -> list[int]:
+    def not_plain(self, text: str, lines: list[str], offsets: np.ndarray,
+                  variant: Variant) -> list[int]:
         """Indices of the lines whose skeleton is not plain, in order (`text`: the skeleton
         text, `lines`: its lines, `offsets`: where each starts)."""
-        plain = self._plain.setdefault((no_g, no_i), set())
-        other = self._not_plain.setdefault((no_g, no_i), set())
+        plain = self._plain.setdefault(variant, set())
+        other = self._not_plain.setdefault(variant, set())
         distinct = set(lines)
         fresh = distinct - plain - other
         if len(plain) + len(fresh) >= _LIMIT:
             plain.clear()
             other.clear()
         for skeleton in fresh:
-            (plain if self.plain(skeleton, no_g, no_i) else other).add(skeleton)
+            (plain if self.plain(skeleton, variant) else other).add(skeleton)
         present = other.intersection(distinct)
         if not present:
             return []
@@ -103,7 +107,8 @@ class ChunkScan:
         self.offsets = np.concatenate(([0], ends))
         self.lines = len(ends)
         self.ignore_case = ignore_case
-        self._not_plain: dict[tuple[bool, bool], list[int]] = {}
+        self._not_plain: dict[Variant, list[int]] = {}
+        self._x_words: tuple[np.ndarray, ...] | None = None
         self.g_at = np.flatnonzero((core | 32) == ord("g") if ignore_case else core == ord("G"))
         first, second, third = (self.data[self.g_at + k] for k in (1, 2, 3))
         short = _in(first, 48, 51) & _ends(second)
@@ -115,13 +120,12 @@ class ChunkScan:
     def _line_of(self, positions: np.ndarray) -> np.ndarray:
         return np.searchsorted(self.offsets, positions, side="right") - 1
 
-    def run_end(self, start: int, end: int, no_g: bool, no_i: bool) -> int:
+    def run_end(self, start: int, end: int, variant: Variant) -> int:
         """The end of the plain run starting at line `start` (at most `end`)."""
-        key = (no_g, no_i)
-        not_plain = self._not_plain.get(key)
+        not_plain = self._not_plain.get(variant)
         if not_plain is None:
-            not_plain = self._not_plain[key] = self.skeletons.not_plain(
-                self.skeleton_text, self.skeleton_lines, self.offsets, no_g, no_i
+            not_plain = self._not_plain[variant] = self.skeletons.not_plain(
+                self.skeleton_text, self.skeleton_lines, self.offsets, variant
             )
         for blockers in (not_plain, self.bad_g):
             index = bisect_left(blockers, start)
@@ -134,9 +138,21 @@ class ChunkScan:
         lo, hi = np.searchsorted(self.g_at, self.offsets[[start, end]])
         return chr(int(self.g_digit[hi - 1])) if hi > lo else None
 
-    def has_x(self, start: int, end: int) -> bool:
-        run = self.run_text(start, end)
-        return "X" in run or (self.ignore_case and "x" in run)
+    def _all_x_words(self) -> tuple[np.ndarray, ...]:
+        if self._x_words is None:
+            core = self.data[: self.size]
+            xs = np.flatnonzero((core | 32) == ord("x") if self.ignore_case else core == ord("X"))
+            form = self.data[xs + 1] == ord("=")  # in a plain line: X=AC( or X=IC(
+            absolute = form & ((self.data[xs + 2] | 32) == ord("a"))
+            self._x_words = (xs, self._line_of(xs), form, absolute)
+        return self._x_words
+
+    def x_words(self, start: int, end: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The X words of plain lines [start, end): their lines, whether each is an
+        `X=AC(..)`/`X=IC(..)` form, and whether that form is AC."""
+        _, lines, form, absolute = self._all_x_words()
+        lo, hi = np.searchsorted(lines, (start, end))
+        return lines[lo:hi], form[lo:hi], absolute[lo:hi]
 
     def run_text(self, start: int, end: int) -> str:
         return self.text[int(self.offsets[start]) : int(self.offsets[end])]
@@ -148,12 +164,12 @@ class ChunkScan:
         self, factors: np.ndarray, shifters: Callable[[int], Shifter], base: Decimal
     ) -> Shifted:
         """Shift the X values of every line by `base * factors[line]`."""
-        core = self.data[: self.size]
-        xs = np.flatnonzero((core | 32) == ord("x") if self.ignore_case else core == ord("X"))
-        factor = factors[self._line_of(xs)]
+        xs, lines, form, _ = self._all_x_words()
+        factor = factors[lines]
         keep = factor != 0
-        xs, factor = xs[keep], factor[keep]
-        out = core.copy()
+        # the value of X=AC(..) starts after its "(" (4 on): treat that as the address
+        xs, factor = np.where(form, xs + 4, xs)[keep], factor[keep]
+        out = self.data[: self.size].copy()
         done = _table_shift(self.data, xs, factor, base, out)
         return Shifted(out.tobytes().decode("latin-1"), self.offsets, xs[~done].tolist(),
                        factor[~done].tolist(), shifters)

@@ -101,6 +101,8 @@ _FORMS = {"AC": "ac", "IC": "ic", "DAC": "dac", "RAC": "rac", "DIC": "dic", "RIC
 _AXES = set("YZABCUVW")
 _OTHER = set("DEFHIJKNPQRST")
 _PLAIN_LETTERS = "ABCDFHIJKNSTUVWYZ"
+# X values the fast path takes: X<number>, and X=AC(<number>)/X=IC(<number>) without spaces
+_X_PLAIN = rf"(?:{X_ANY}|=[AI]C\({X_ANY}\))"
 
 
 class Tok(NamedTuple):
@@ -172,7 +174,8 @@ class Sinumerik(base.Dialect):
         super().__init__(profile)
         self.declared: set[str] = set()
         self.structure = plain_structure(
-            _PLAIN_LETTERS, X_ANY, comments=(rf";{comment_text('')}*(?=\r?\Z)",), ignore_case=True
+            _PLAIN_LETTERS, _X_PLAIN, comments=(rf";{comment_text('')}*(?=\r?\Z)",),
+            ignore_case=True,
         )
 
     def shift_lines(self, value: str, modes: Modes) -> tuple[str, str]:
