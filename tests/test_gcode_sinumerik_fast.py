@@ -60,49 +60,41 @@ SLOW_FORMS = ["X=AC( {} )", "X = AC({})", "X=DAC({})", "X=RAC({})", "X=RIC({})",
 COMMENTS = ["; c", ";G1 X9 note", "; Schleifen \u00fc"]
 
 
+def blocks() -> st.SearchStrategy[str]:
+    """One block: X, X=AC/X=IC (fast-path forms) and spellings only the slow path takes, mode
+    changes, machine moves, arcs (from an unshifted position: refused), comments, M codes."""
+    x, z = value(), value()
+    code = st.sampled_from(["", "G1 ", "G01 ", "G0 "])
+    form = st.builds(
+        "{}{} Z{}{}".format, code, st.builds(str.format, st.sampled_from(FORMS), x), z,
+        st.sampled_from(["", "", *(" " + comment for comment in COMMENTS)]),
+    )
+    move = st.builds("{}X{} Z{}".format, code, x, z)
+    return st.one_of(
+        move, move, move, form, form, form, form, form,
+        st.builds("{}{} Z{}".format, code, st.builds(str.format, st.sampled_from(SLOW_FORMS), x),
+                  z),
+        st.sampled_from(["G90", "G91"]),
+        st.builds("{} X{}".format, st.sampled_from(["G90 G0", "G91 G1"]), x),
+        st.builds("G91 X=AC({})".format, x),
+        st.sampled_from(["DIAMON", "DIAMOF", "DIAM90"]),
+        st.sampled_from(["G0 SUPA X300", "G153 G0 X300", "G53 X300 Z0"]),
+        st.builds("{} {} Z{} I1 K0".format, st.sampled_from(["G2", "G3"]),
+                  st.builds(str.format, st.sampled_from(["X{}", "X=AC({})", "X=IC({})"]), x), z),
+        st.sampled_from([*COMMENTS, "M8", "S1000 M3", "F100", "G4 F1.5"]),
+    )
+
+
 @st.composite
 def programs(draw: st.DrawFn) -> str:
-    """G90 and G91 sections with X, X=AC and X=IC mixed, diameter modes, machine moves,
-    arcs (also from an unshifted position: refused) and DIAM90 under G91 (X=AC refused)."""
+    """G90 and G91 sections with X, X=AC and X=IC mixed, diameter modes among them (DIAM90
+    under G91 refuses X=AC); some blocks numbered; LF or CR LF."""
+    first = draw(st.sampled_from(["G90 G18 G0 X20 Z1", "G91 G18 G0 X1 Z1",
+                                  "G90 G18 DIAMON G0 X40 Z1", "G90 G18 G0 X=AC(20) Z1"]))
+    body = draw(st.lists(st.tuples(st.integers(0, 3), blocks()), min_size=10, max_size=60))
+    numbered = [line if label else f"N{10 * i} {line}" for i, (label, line) in enumerate(body)]
     eol = draw(st.sampled_from(["\n", "\r\n"]))
-    lines = [draw(st.sampled_from(["G90 G18 G0 X20 Z1", "G91 G18 G0 X1 Z1",
-                                   "G90 G18 DIAMON G0 X40 Z1", "G90 G18 G0 X=AC(20) Z1"]))]
-    number = 0
-    for _ in range(draw(st.integers(1, 60))):
-        kind = draw(st.sampled_from(["x", "x", "form", "form", "form", "form", "slow form",
-                                     "distance", "diameter", "machine", "arc", "comment",
-                                     "other"]))
-        x = draw(value())
-        z = draw(value())
-        code = draw(st.sampled_from(["", "G1 ", "G01 ", "G0 "]))
-        if kind == "x":
-            line = f"{code}X{x} Z{z}"
-        elif kind == "form":
-            space = draw(st.sampled_from([" ", "\t", ""]))
-            line = f"{code}{draw(st.sampled_from(FORMS)).format(x)}{space}Z{z}"
-            if draw(st.booleans()):
-                line += " " + draw(st.sampled_from(COMMENTS))
-        elif kind == "slow form":
-            line = f"{code}{draw(st.sampled_from(SLOW_FORMS)).format(x)} Z{z}"
-        elif kind == "distance":
-            line = draw(st.sampled_from(["G90", "G91", f"G90 G0 X{x}", f"G91 X=AC({x})"]))
-        elif kind == "diameter":
-            line = draw(st.sampled_from(["DIAMON", "DIAMOF", "DIAM90"]))
-        elif kind == "machine":
-            line = draw(st.sampled_from(["G0 SUPA X300", "G153 G0 X300", "G53 X300 Z0"]))
-        elif kind == "arc":
-            end = draw(st.sampled_from([f"X{x}", f"X=AC({x})", f"X=IC({x})"]))
-            line = f"{draw(st.sampled_from(['G2', 'G3']))} {end} Z{z} I1 K0"
-        elif kind == "comment":
-            line = draw(st.sampled_from(COMMENTS))
-        else:
-            line = draw(st.sampled_from(["M8", "S1000 M3", "F100", "G4 F1.5"]))
-        if draw(st.integers(0, 3)) == 0:
-            number += 10
-            line = f"N{number} {line}"
-        lines.append(line)
-    lines.append("M30")
-    return eol.join(lines) + eol
+    return eol.join([first, *numbered, "M30"]) + eol
 
 
 offsets = st.decimals(min_value="-0.05", max_value="0.05", places=4)
