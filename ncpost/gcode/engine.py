@@ -237,17 +237,22 @@ class Rewriter:
         if not self.coordinates:
             return False
         factor = self._factor(XRef(0, 0, "0"), self.modes)  # X<number> under these modes
-        # X=IC(..) never shifts; X=AC(..) only reaches here with its factor known
-        line_factors = np.where(form, np.where(ac, absolute or 0, 0), factor)
-        factors[lines] = line_factors
-        shifted = bool(line_factors.any())
-        if shifted:
-            self.shiftable = True
-            self.unshifted_position = False
-            if self.shifted_at is None:
-                first = int(lines[np.flatnonzero(line_factors)[0]])
-                self.shifted_at = self.lineno + 1 + first - start
-        return shifted
+        if form is None:
+            factors[start:end] = factor
+            first = int(lines[0]) if factor else None
+        else:
+            # X=IC(..) never shifts; X=AC(..) only reaches here with its factor known
+            line_factors = np.where(form, np.where(ac, absolute or 0, 0), factor)
+            factors[lines] = line_factors
+            shifted = np.flatnonzero(line_factors)
+            first = int(lines[shifted[0]]) if shifted.size else None
+        if first is None:
+            return False
+        self.shiftable = True
+        self.unshifted_position = False
+        if self.shifted_at is None:
+            self.shifted_at = self.lineno + 1 + first - start
+        return True
 
     def _shifter(self, factor: int) -> Shifter:
         shifter = self._shifters.get(factor)

@@ -88,6 +88,10 @@ class Skeletons:
         return np.searchsorted(offsets, sorted(starts)).tolist()
 
 
+# per X in a chunk: position, line, X=..( form, AC form (both None if the chunk has no form)
+XWords = tuple[np.ndarray, np.ndarray, "np.ndarray | None", "np.ndarray | None"]
+
+
 class ChunkScan:
     """One chunk of lines (each ending in LF), scanned once with numpy."""
 
@@ -108,7 +112,7 @@ class ChunkScan:
         self.lines = len(ends)
         self.ignore_case = ignore_case
         self._not_plain: dict[Variant, list[int]] = {}
-        self._x_words: tuple[np.ndarray, ...] | None = None
+        self._x_words: XWords | None = None
         self.g_at = np.flatnonzero((core | 32) == ord("g") if ignore_case else core == ord("G"))
         first, second, third = (self.data[self.g_at + k] for k in (1, 2, 3))
         short = _in(first, 48, 51) & _ends(second)
@@ -138,20 +142,27 @@ class ChunkScan:
         lo, hi = np.searchsorted(self.g_at, self.offsets[[start, end]])
         return chr(int(self.g_digit[hi - 1])) if hi > lo else None
 
-    def _all_x_words(self) -> tuple[np.ndarray, ...]:
+    def _all_x_words(self) -> XWords:
         if self._x_words is None:
             core = self.data[: self.size]
             xs = np.flatnonzero((core | 32) == ord("x") if self.ignore_case else core == ord("X"))
             form = self.data[xs + 1] == ord("=")  # in a plain line: X=AC( or X=IC(
-            absolute = form & ((self.data[xs + 2] | 32) == ord("a"))
+            absolute = None
+            if form.any():
+                absolute = form & ((self.data[xs + 2] | 32) == ord("a"))
+            else:
+                form = None
             self._x_words = (xs, self._line_of(xs), form, absolute)
         return self._x_words
 
-    def x_words(self, start: int, end: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def x_words(self, start: int, end: int) -> tuple[np.ndarray, np.ndarray | None,
+                                                      np.ndarray | None]:
         """The X words of plain lines [start, end): their lines, whether each is an
-        `X=AC(..)`/`X=IC(..)` form, and whether that form is AC."""
+        `X=AC(..)`/`X=IC(..)` form, and whether that form is AC (None, None: no forms)."""
         _, lines, form, absolute = self._all_x_words()
         lo, hi = np.searchsorted(lines, (start, end))
+        if form is None or not form[lo:hi].any():
+            return lines[lo:hi], None, None
         return lines[lo:hi], form[lo:hi], absolute[lo:hi]
 
     def run_text(self, start: int, end: int) -> str:
@@ -167,8 +178,9 @@ class ChunkScan:
         xs, lines, form, _ = self._all_x_words()
         factor = factors[lines]
         keep = factor != 0
-        # the value of X=AC(..) starts after its "(" (4 on): treat that as the address
-        xs, factor = np.where(form, xs + 4, xs)[keep], factor[keep]
+        if form is not None:  # the value of X=AC(..) starts after its "(": the address
+            xs = np.where(form, xs + 4, xs)
+        xs, factor = xs[keep], factor[keep]
         out = self.data[: self.size].copy()
         done = _table_shift(self.data, xs, factor, base, out)
         return Shifted(out.tobytes().decode("latin-1"), self.offsets, xs[~done].tolist(),
