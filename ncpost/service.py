@@ -453,12 +453,23 @@ class Service:
         assert record.part is not None and record.dimension is not None
         last = self.store.latest_decision(final=True)
         if last is not None and record.part <= last.part:
-            detail = ("a second record for a decided part (a re-measure after the decision): "
-                      "stored, not applied" if self.store.decided(record.part) else
-                      f"part {record.part} arrived after part {last.part}: stored, not applied")
+            late = not self.store.decided(record.part)
+            if late:
+                detail = f"part {record.part} arrived after part {last.part}: stored, not applied"
+            elif record.part < last.part:
+                detail = (f"a second record for part {record.part}, after part {last.part} was "
+                          "decided: stored, not applied")
+            else:
+                detail = ("a second record for a decided part (a re-measure after the "
+                          "decision): stored, not applied")
             self.log("record_not_applied", record=record.path.name, part=record.part,
                      detail=detail)
-            self._commit(record.reading("not_applied", detail), [], [])
+            # Only the newest part is ever re-measured. Anything older is late, or the gauge's
+            # part count went back, and then the loop would learn nothing any more: say so.
+            alarms = [self._alarm("part_order", f"{detail}; a late record, or the gauge's "
+                                  "part count went back (its gauge-state.json behind this "
+                                  "state)", record.part)] if record.part < last.part else []
+            self._commit(record.reading("not_applied", detail), [], alarms)
             self._archive(record.path, "not_applied")
             return
         applied = self.applied_for(record.part)
@@ -576,7 +587,7 @@ class Service:
                          ) -> tuple[list[NewAlarm], list[str]]:
         """Alarms raised and conditions cleared by the final decision."""
         final = rows[-1]
-        raised, cleared = [], ["implausible", "fault", "bad_record", "part_missing"]
+        raised, cleared = [], ["implausible", "fault", "bad_record", "part_missing", "part_order"]
         if gap is not None and gap.unread:
             # a rejected reading raised its own alarm; a part with no reading at all has none
             raised.append(self._alarm("part_missing", f"{gap.detail}, seen at part {gap.part}",

@@ -133,8 +133,33 @@ def test_duplicates_remeasures_late_and_offline_records(tmp_path):
     assert [(e["record"], e["part"]) for e in not_applied] == [("d.json", 2), ("f.json", 3)]
     assert "re-measure after the decision" in not_applied[0]["detail"]
     assert "arrived after part 4" in not_applied[1]["detail"]
+    # part 4 found part 3 missing; part 3, late, raised its own alarm; the re-measure did not
+    assert [(a["kind"], a["part"]) for a in alarm_files(state)] == [
+        ("part_missing", 3), ("part_order", 3)]
     assert sorted(p.name for p in (state / "archive").iterdir()) == [
         "a.json", "b.json", "c.json", "d.json", "e.json", "f.json"]
+
+
+def test_a_part_count_that_went_back_is_alarmed_not_learned(tmp_path):
+    profile = write_profile(tmp_path)
+    inbox, state = tmp_path / "inbox", tmp_path / "state"
+    with Serve(profile) as serve:
+        for k in (1, 2, 3):
+            write_record(inbox, f"{k:06d}.json", record_text(k, "9.4371"))
+            wait_until(lambda k=k: len(serve.events("drop")) == k, what=f"part {k}")
+        # the gauge's count restarted: new readings come as parts 1 and 2 again
+        for k in (1, 2):
+            write_record(inbox, f"again{k}.json",
+                         record_text(k, "9.4400", measured_at=f"2026-12-14T12:00:0{k}.000Z"))
+        wait_until(lambda: not list(inbox.glob("*.json")), what="both stored")
+        alarms = alarm_files(state)
+        write_record(inbox, "000004.json", record_text(4, "9.4371"))
+        wait_until(lambda: len(serve.events("drop")) == 4, what="part 4")
+        cleared = {e["kind"] for e in serve.events("alarm_cleared")}
+    assert [h["part"] for h in history(state)] == [1, 2, 3, 4]  # the law learned neither
+    assert [(a["kind"], a["part"]) for a in alarms] == [("part_order", 1)]  # one, standing
+    assert "part count went back" in alarms[0]["message"]
+    assert "part_order" in cleared  # a part decided again clears it
 
 
 def alarm_files(state: Path) -> list[dict]:
