@@ -814,6 +814,7 @@ def run_service(config: ServiceConfig, log: EventLog | None = None) -> None:
         service = Service(config, log, remeasure)
         service_box.append(service)
         if thread is not None:
+            listener.count_from((service.store.last_part() or 0) + 1)
             thread.start()
         service.run(stop)
     finally:

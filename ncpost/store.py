@@ -312,6 +312,11 @@ class Store:
                                "AND ? ORDER BY id", (first, last)).fetchall()
         return {part: f"{status}: {reason}" if reason else status for part, status, reason in rows}
 
+    def last_part(self) -> int | None:
+        """The highest part any stored reading has, whatever became of it."""
+        row = self.db.execute("SELECT MAX(part) FROM readings").fetchone()
+        return row[0] if row else None
+
     def decided(self, part: int) -> bool:
         """A final decision exists for this part."""
         return self.db.execute("SELECT 1 FROM decisions WHERE part=? AND seq IS NOT NULL",

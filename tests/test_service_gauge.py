@@ -32,3 +32,20 @@ def test_serve_with_an_emulated_gauge(tmp_path):
     assert [Decimal(str(h["measured"])) for h in hist] == [Decimal(v) for v in values]
     assert program_header(tmp_path / "shop" / "jobs" / "O1234.nc")[0] == len(values) + 1
     assert (tmp_path / "shop" / "state" / "gauge").is_dir()  # the listener's part counter
+
+
+def test_a_lost_gauge_count_goes_on_from_the_store(tmp_path):
+    """The listener's part count lives in state/gauge/gauge-state.json; lost (or restored from an
+    older backup), the count would start again at 1 and the service refuse every part as seen."""
+    profile = write_profile(tmp_path / "shop", service={"hold_on": []}, gauge={"mode": "request"})
+    state = tmp_path / "shop" / "state"
+    for values in (["9.4391", "9.4372", "9.4330"], ["9.4401", "9.4356"]):
+        series, count = write_series(tmp_path / "series.csv", values), len(values)
+        with emulated_gauge(series, "--on-request", "--profile", str(profile)) as port, \
+                Serve(profile, "--port", port) as serve:
+            wait_until(lambda n=count: len(serve.events("drop")) == n, timeout=20,
+                       what="a program per reading")
+            assert serve.stop() == 0
+        (state / "gauge" / "gauge-state.json").unlink()
+    assert [h["part"] for h in history(state)] == [1, 2, 3, 4, 5]
+    assert [str(h["measured"]) for h in history(state)][3:] == ["9.4401", "9.4356"]

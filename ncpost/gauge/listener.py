@@ -105,6 +105,8 @@ class PartCounter:
         self.path = state_path(self.inbox, state_dir)
         self.next_part = 1
         self.next_seq = 1
+        # numbers below this are taken (the service's store may know parts this file lost)
+        self.floor = 1
         self._lock_fd: int | None = None
 
     def open(self) -> None:
@@ -120,6 +122,7 @@ class PartCounter:
         try:
             self._load()
             self._reconcile()
+            self.next_part = max(self.next_part, self.floor)
         except BaseException:
             self.close()
             raise
@@ -256,6 +259,12 @@ class Listener:
             print(f"ncpost: gauge log failed: {exc}", file=sys.stderr)
 
     # --- the service's side ----------------------------------------------------------------
+
+    def count_from(self, part: int) -> None:
+        """Number new parts from `part` on at least, before `run`: the service passes the part
+        after the last one its store holds, so a lost or older gauge-state.json cannot make the
+        count go back (the service would refuse every such part as already seen)."""
+        self._counter.floor = part
 
     def request_remeasure(self, part: int, timeout: float) -> Path | None:
         """Ask the counter for another reading of `part` now, by STX (retried as a reading is).
