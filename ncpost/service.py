@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from decimal import Decimal
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, TYPE_CHECKING, Any
 
 from ncpost.alarms import sync_alarm_files
 from ncpost.errors import BadInput
@@ -34,6 +34,9 @@ from ncpost.laws import Decision, Law, dec, law_from_state, make_law
 from ncpost.profile import Profile, profile_relative
 from ncpost.store import Alarm, DecisionRow, NewAlarm, NewDecision, Reading, Store, now
 from ncpost.watcher import InboxWatcher
+
+if TYPE_CHECKING:
+    from ncpost.gcode.plan import Plan, PlanCache
 
 ARCHIVE = "archive"
 LOCK_NAME = "serve.lock"
@@ -182,15 +185,18 @@ def rejected_kind(why: str) -> str:
 
 # --- the program ----------------------------------------------------------------------------
 def program_for(profile: Profile, master: Path, decision: DecisionRow, law_name: str,
-                ) -> Iterator[bytes]:
+                plan: Plan | None = None) -> Iterator[bytes]:
     """The next program's bytes, in chunks of about 64 KB: the master with X shifted, the
-    header after its start."""
+    header after its start. From the master's `plan` where there is one (the same bytes)."""
     from ncpost.gcode import ENCODING, ERRORS, header_comment
     from ncpost.gcode.engine import rewrite_pieces  # what rewrite_file streams: multi-line runs
 
     next_part = decision.part + 1 + profile.process.queue
     header = header_comment(profile.nc.dialect, next_part, dec(decision.compensation_next),
                             decision.offset_next, law_name)
+    if plan is not None and plan.renders(decision.offset_next):
+        yield plan.render(decision.offset_next, header)
+        return
     with open(master, encoding=ENCODING, errors=ERRORS, newline="") as handle:
         pending: list[str] = []
         size = 0
@@ -209,11 +215,11 @@ class MasterRefused(Exception):
 
 
 def drop_program(profile: Profile, master: Path, jobs: Path, decision: DecisionRow,
-                 law_name: str) -> tuple[str, str]:
+                 law_name: str, plans: PlanCache | None = None) -> tuple[str, str]:
     """Write the program atomically into the job folder; returns (name, sha256).
 
     MasterRefused when the master is the problem (the job folder is then untouched); OSError
-    when the job folder is.
+    when the job folder is. `plans`: the master's plan is kept there between drops.
     """
     from ncpost.gcode import program_filename
 
@@ -224,7 +230,11 @@ def drop_program(profile: Profile, master: Path, jobs: Path, decision: DecisionR
     except OSError as exc:
         raise MasterRefused(f"{master}: cannot read master: {exc.strerror or exc}") from None
     source.close()
-    chunks = program_for(profile, master, decision, law_name)
+    try:
+        plan = plans.plan(profile, master) if plans is not None else None
+    except OSError as exc:
+        raise MasterRefused(f"{master}: cannot read master: {exc.strerror or exc}") from None
+    chunks = program_for(profile, master, decision, law_name, plan)
     try:
         with atomic_writer(jobs / name) as out:
             for chunk in chunks:
@@ -270,6 +280,9 @@ class Service:
         self._retry_at: float | None = None
         self._backoff = self.profile.service.drop_retry_min
         self._deferred: set[Path] = set()
+        from ncpost.gcode.plan import PlanCache
+
+        self.plans = PlanCache()  # the master's rewrite, worked out once per content
         self.stop_signal: str | None = None  # set by a signal handler, logged by the loop
         svc = self.profile.service
         self.watcher = InboxWatcher([config.inbox, config.inbox / "rejected"],
@@ -666,7 +679,7 @@ class Service:
         started = time.monotonic()
         try:
             name, sha = drop_program(self.profile, self.config.master, self.config.jobs,
-                                     decision, decision.law_state["law"])
+                                     decision, decision.law_state["law"], self.plans)
         except MasterRefused as exc:
             self._drop_failed(decision, "refused", "master_refused", str(exc))
             return

@@ -50,6 +50,17 @@ def format_offset(value: Decimal, point: bool) -> str:
     return text if "." in text or not point else text + "."
 
 
+def increment_units(offset: Decimal, factor: int, increment: Decimal) -> int | None:
+    """The shift `offset * factor` in increments; None if it is not a whole number of them."""
+    units = WIDE.divide(offset * factor, increment)
+    return int(units) if units == units.to_integral_value() else None
+
+
+def not_whole_increments(offset: Decimal, increment: Decimal, word: str) -> str:
+    return (f"offset {offset} is not a whole number of increments ({increment} mm, "
+            f"nc.increment) for {word}")
+
+
 class Rewriter:
     """One rewrite of one program; `pieces()` yields text pieces (lines or runs of lines)."""
 
@@ -191,6 +202,12 @@ class Rewriter:
                     continue
             plan.append(list(self._slow(chunk[i] if chunk is not None else scan.line(i))))
             i += 1
+        yield from self._emit_chunk(scan, plan, factors)
+
+    def _emit_chunk(self, scan: ChunkScan, plan: list[tuple[int, int, bool] | list[str]],
+                    factors: np.ndarray) -> Iterator[str]:
+        """A chunk's output: plain runs (start, end, shifted) and the slow path's lines, with
+        each X value of a plain line shifted by `offset * factors[line]` (plan.py records it)."""
         shifted = None
         if self.offset and factors.any():
             shifted = scan.shift(factors, self._shifter, self.offset)
@@ -272,16 +289,21 @@ class Rewriter:
             self.on_edits(content, eol, edits)
         if block.has(base.END) and self.shift_cancel is not None:
             yield from self._insert(self.shift_cancel)
+        self.last_ended = bool(eol)
+        yield from self._emit_line(content, eol, edits)
+
+    def _emit_line(self, content: str, eol: str, edits: list[tuple[XRef, int]]
+                   ) -> Iterator[str]:
+        """One slow-path line's output with its edits applied (plan.py records them)."""
         for ref, factor in sorted(edits, key=lambda edit: edit[0].start, reverse=True):
             if self.offset:  # offset 0 leaves every byte as it is (even X-0.)
                 content = content[: ref.start] + self._shifted(ref, factor) + content[ref.end :]
-        self.last_ended = bool(eol)
         yield content + eol
 
     def _shifted(self, ref: XRef, factor: int) -> str:
         if ref.reading == "increments":
-            units = WIDE.divide(self.offset * factor, self.increment)
-            return shift_increments(ref.text, int(units))
+            units = increment_units(self.offset, factor, self.increment)
+            return shift_increments(ref.text, int(units or 0))
         return self._shifter(factor)(ref.text)
 
     def _error(self, problem: str, lineno: int | None = -1) -> BadInput:
@@ -483,13 +505,10 @@ class Rewriter:
                     f"{ref.axis} given by a variable or expression ({ref.axis}{ref.text}) where "
                     "it would be shifted (or use strategy work-shift)"
                 )
-            if ref.reading == "increments":
-                units = WIDE.divide(self.offset * factor, self.increment)
-                if units != units.to_integral_value():
-                    raise self._error(
-                        f"offset {self.offset} is not a whole number of increments "
-                        f"({self.increment} mm, nc.increment) for {ref.axis}{ref.text}"
-                    )
+            if ref.reading == "increments" and increment_units(self.offset, factor,
+                                                               self.increment) is None:
+                raise self._error(not_whole_increments(self.offset, self.increment,
+                                                       ref.axis + ref.text))
         return edits
 
     def _position(self, block: Block, untouched: bool, edits: list[tuple[XRef, int]]) -> None:
