@@ -12,6 +12,7 @@ Exactly once, whatever crashes, because of three rules:
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import hashlib
 import json
@@ -329,6 +330,7 @@ class Service:
         sync_alarm_files(self.store)
         self._retry_drop(force=True)
         self._check_master()
+        self._warm_plan()
         self.watcher.start()
         self.log("start", pid=os.getpid(), inbox=str(c.inbox), jobs=str(c.jobs),
                  state=str(c.state), master=str(c.master), port=c.port,
@@ -365,6 +367,11 @@ class Service:
         else:
             return
         self._write(lambda ev: self._raise(self._alarm("master_refused", why, None), ev))
+
+    def _warm_plan(self) -> None:
+        """The master's plan before the first reading, not during its drop."""
+        with contextlib.suppress(OSError):  # the drop reports it
+            self.plans.plan(self.profile, self.config.master)
 
     def _remove_temporaries(self) -> None:
         """Temp files our atomic writes leave when killed mid-write (never a finished file)."""
