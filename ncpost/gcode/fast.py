@@ -213,28 +213,42 @@ class Shifted:
         return "".join(pieces)
 
 
+class Values:
+    """Where the values after some addresses end, their decimals and signs: what the table
+    shift needs besides the shift (plan.py keeps it for a master's values)."""
+
+    def __init__(self, data: np.ndarray, xs: np.ndarray) -> None:
+        window = sliding_window_view(data, WINDOW)[xs + 1]  # the characters after each X
+        numeric = ((window >= 48) & (window <= 57)) | (window == 46) | (window == 45) | \
+            (window == 43)
+        self.length = np.argmin(numeric, axis=1)  # the value's length: first non-number
+        points = window == 46
+        point = np.argmax(points, axis=1)
+        has_point = points[np.arange(xs.size), point]
+        self.scale = np.clip(self.length - point - 1, 0, 9)
+        self.covered = has_point & (point < self.length)  # could be done by the tables
+        self.last = xs + self.length  # position of each value's last character
+        self.negative = window[:, 0] == 45 if xs.size else np.zeros(0, dtype=bool)
+
+
 def _table_shift(
-    data: np.ndarray, xs: np.ndarray, factor: np.ndarray, base: Decimal, out: np.ndarray
+    data: np.ndarray, xs: np.ndarray, factor: np.ndarray, base: Decimal, out: np.ndarray,
+    values: Values | None = None,
 ) -> np.ndarray:
     """Last-digit arithmetic for every X value it covers; True where it did the value."""
     done = np.zeros(xs.size, dtype=bool)
     if xs.size == 0:
         return done
-    window = sliding_window_view(data, WINDOW)[xs + 1]  # the characters after each X
-    numeric = ((window >= 48) & (window <= 57)) | (window == 46) | (window == 45) | \
-        (window == 43)
-    length = np.argmin(numeric, axis=1)  # the value's length: first non-number character
-    points = window == 46
-    point = np.argmax(points, axis=1)
-    has_point = points[np.arange(xs.size), point]
-    scale = np.clip(length - point - 1, 0, 9)
+    if values is None:
+        values = Values(data, xs)
+    scale = values.scale
     units_of, digits_of = _tables(base)
     digits = digits_of[scale]
-    rows = np.flatnonzero(has_point & (point < length) & (digits > 0))
+    rows = np.flatnonzero(values.covered & (digits > 0))
     if rows.size == 0:
         return done
-    last = xs[rows] + length[rows]  # position of each value's last character
-    negative = window[rows, 0] == 45
+    last = values.last[rows]
+    negative = values.negative[rows]
     units = units_of[scale[rows]] * factor[rows]
     units = np.where(negative, -units, units)  # a negative value: its magnitude shrinks
     digits = digits[rows]

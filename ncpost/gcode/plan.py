@@ -26,13 +26,12 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from numpy.lib.stride_tricks import sliding_window_view
 
 from ncpost.errors import BadInput
 from ncpost.gcode import ENCODING, ERRORS
 from ncpost.gcode.base import XRef
 from ncpost.gcode.engine import Rewriter, increment_units, not_whole_increments, text_blocks
-from ncpost.gcode.fast import _NUMBER, _PAD, WINDOW, ChunkScan, _table_shift
+from ncpost.gcode.fast import _NUMBER, _PAD, ChunkScan, Values, _table_shift
 from ncpost.gcode.numbers import Shifter, shift_increments
 
 if TYPE_CHECKING:
@@ -66,15 +65,19 @@ class Plan:
     lengths: np.ndarray
     factors: np.ndarray
     kinds: np.ndarray  # _DECIMAL or _INCREMENTS
-    table: np.ndarray  # where fast.py's tables read exactly the recorded value
+    table: np.ndarray  # the values fast.py's tables may shift (indices)
+    table_values: Values  # their shapes, for the tables
+    table_factors: np.ndarray
     lines: np.ndarray  # line numbers (for the increments refusal)
     axes: np.ndarray  # X or I, as bytes
     increment: Decimal
 
     @property
     def nbytes(self) -> int:
+        v = self.table_values
         arrays = (self.data, self.starts, self.lengths, self.factors, self.kinds, self.table,
-                  self.lines, self.axes)
+                  self.table_factors, self.lines, self.axes, v.length, v.scale, v.covered,
+                  v.last, v.negative)
         return sum(a.nbytes for a in arrays)
 
     def renders(self, offset: Decimal) -> bool:
@@ -95,10 +98,10 @@ class Plan:
         self._check_increments(offset)
         out = self.data[: self.size].copy()
         done = np.zeros(self.starts.size, dtype=bool)
-        table = np.flatnonzero(self.table)
+        table = self.table
         if table.size:
-            done[table] = _table_shift(self.data, self.starts[table] - 1,
-                                       self.factors[table].astype(np.int64), offset, out)
+            done[table] = _table_shift(self.data, self.starts[table] - 1, self.table_factors,
+                                       offset, out, self.table_values)
         text = out.tobytes()
         pieces: list[bytes] = []
         position = 0
@@ -268,8 +271,9 @@ def build_plan(master: bytes, profile: Profile, *, source: str = "<program>",
         return None
     if refusal is not None:
         empty = np.zeros(0, dtype=np.int64)
-        return Plan(source, refusal, np.zeros(0, np.uint8), 0, 0, empty, empty, empty, empty,
-                    empty.astype(bool), empty, empty, planner.increment)
+        nothing = np.zeros(len(_PAD), dtype=np.uint8)
+        return Plan(source, refusal, nothing, 0, 0, empty, empty, empty, empty, empty,
+                    Values(nothing, empty), empty, empty, empty, planner.increment)
     return _finish(recorder, source, planner.increment, max_bytes)
 
 
@@ -296,20 +300,13 @@ def _finish(recorder: _Recorder, source: str, increment: Decimal,
         if not data[start : start + length].isascii():
             return None
     padded = np.frombuffer(data + _PAD, dtype=np.uint8)
-    table = _table_reads(padded, starts, lengths) & (kinds == _DECIMAL)
+    # where fast.py's tables, which find a value's end themselves, read the recorded value
+    table = np.flatnonzero((Values(padded, starts - 1).length == lengths)
+                           & (kinds == _DECIMAL))
     plan = Plan(source, None, padded, len(data), header_at, starts, lengths, factors, kinds,
-                table, lines, axes, increment)
+                table, Values(padded, starts[table] - 1), factors[table].astype(np.int64),
+                lines, axes, increment)
     return plan if plan.nbytes <= max_bytes else None
-
-
-def _table_reads(data: np.ndarray, starts: np.ndarray, lengths: np.ndarray) -> np.ndarray:
-    """Where fast.py's table shift (which finds a value's end itself) sees the recorded value."""
-    if not starts.size:
-        return np.zeros(0, dtype=bool)
-    window = sliding_window_view(data, WINDOW)[starts]
-    numeric = ((window >= 48) & (window <= 57)) | (window == 46) | (window == 45) | \
-        (window == 43)
-    return (np.argmin(numeric, axis=1) == lengths) & ~numeric.all(axis=1)
 
 
 @dataclass(frozen=True)
