@@ -52,7 +52,7 @@ class Unplannable(Exception):
     """The recording cannot reproduce the rewriter exactly here: stream instead."""
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, eq=False)  # arrays: no value equality
 class Plan:
     """One master's rewrite for any offset (see the module docstring). Positions are bytes."""
 
