@@ -230,7 +230,6 @@ class Demo:
         """The summary of the parts as they really are (as the replay counts), the chart of what
         the service saw (a first reading off by a chip stays there unless it was re-measured)."""
         from ncpost.report import run_from_state
-        from ncpost.store import Store
 
         run = replace(run_from_state(self.folder / "state", self.profile),
                       title=f"ncpost demo: {self.scenario}, law {self.law}, "
@@ -240,8 +239,7 @@ class Demo:
         without = capability(real.dimension, p.desired, p.tolerance)
         with_comp = capability(ground, p.desired, p.tolerance)
         write_report(run, self.chart)
-        with Store(self.folder / "state", create=False) as store:
-            remeasured = tuple(h["part"] for h in store.history() if h["action"] == "remeasure")
+        remeasured = tuple(part for part, _ in run.remeasured)
         after = None
         if len(ground) > 1:
             after = (capability(real.dimension[1:], p.desired, p.tolerance).max_abs_error,

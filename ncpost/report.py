@@ -14,6 +14,7 @@ from ncpost.fsutil import atomic_write_bytes, atomic_write_text
 
 CHART_SIZE_IN = (10.0, 6.0)
 CHART_DPI = 100  # 1000 x 600 pixels
+REMEASURED_COLOR = "#ff7f0e"
 
 
 @dataclass(frozen=True)
@@ -28,6 +29,8 @@ class Run:
     e_lim: float
     uncompensated: tuple[float, ...] | None = None
     alarms: tuple[tuple[int, str], ...] = field(default_factory=tuple)
+    # (part, first reading) where the law asked again before deciding: `measured` is the second
+    remeasured: tuple[tuple[int, float], ...] = field(default_factory=tuple)
     title: str = "ncpost run chart"
 
     def capability(self) -> Capability:
@@ -57,6 +60,10 @@ def chart_png(run: Run) -> bytes:
                  label="without compensation")
     top.plot(run.parts, run.measured, color="black", linewidth=1.2, marker="o", markersize=3,
              label="measured")
+    if run.remeasured:
+        top.plot([p for p, _ in run.remeasured], [m for _, m in run.remeasured], linestyle="none",
+                 marker="x", markersize=7, markeredgewidth=1.5, color=REMEASURED_COLOR,
+                 label="first reading, measured again")
     for part, kind in run.alarms:
         top.axvline(part, color="#d62728", linewidth=0.8, linestyle="--")
         top.annotate(kind, (part, d + t), fontsize=7, color="#d62728", rotation=90,
@@ -102,6 +109,9 @@ def report_html(run: Run) -> str:
     alarms = "".join(
         f"<li>part {p}: {html.escape(kind)}</li>" for p, kind in run.alarms
     ) or "<li>none</li>"
+    again = "".join(
+        f"<li>part {p}: first reading {m:.4f}, measured again</li>" for p, m in run.remeasured
+    ) or "<li>none</li>"
     return f"""<!DOCTYPE html>
 <html lang="en"><head><meta charset="utf-8"><title>{html.escape(run.title)}</title>
 <style>body{{font-family:sans-serif;margin:1.5em}}table{{border-collapse:collapse}}
@@ -110,6 +120,7 @@ th,td{{border:1px solid #ccc;padding:.25em .6em;text-align:left}}</style></head>
 <img id="run-chart" alt="run chart" width="1000" height="600" src="data:image/png;base64,{png}">
 <h2>Capability</h2><table id="capability">{rows}</table>
 <h2>Alarms</h2><ul id="alarms">{alarms}</ul>
+<h2>Re-measured</h2><ul id="remeasured">{again}</ul>
 </body></html>
 """
 
@@ -135,6 +146,7 @@ def run_from_state(state: Path, profile: object | None = None) -> Run:
     with Store(state, create=False) as store:
         decisions = store.final_decisions()
         alarms = tuple((a.part, a.kind) for a in store.alarms() if a.part is not None)
+        remeasured = tuple(store.remeasured())
         config = store.meta("config") or {}
     if not decisions:
         raise BadInput("no decisions stored yet: nothing to report", source=state)
@@ -157,5 +169,6 @@ def run_from_state(state: Path, profile: object | None = None) -> Run:
         e_lim=profile.law.e_lim,
         uncompensated=uncompensated,
         alarms=alarms,
+        remeasured=remeasured,
         title=f"ncpost run chart: {Path(state).resolve()}",
     )

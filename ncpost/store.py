@@ -295,6 +295,12 @@ class Store:
                                "ORDER BY seq").fetchall()
         return [_decision(r) for r in rows]
 
+    def remeasured(self) -> list[tuple[int, float]]:
+        """(part, first reading) of every part the law asked to measure again, in order."""
+        rows = self.db.execute("SELECT part, measured FROM decisions WHERE seq IS NULL AND "
+                               "action = 'remeasure' ORDER BY id").fetchall()
+        return [(int(part), float(measured)) for part, measured in rows]
+
     def final_decision_up_to(self, part: int) -> DecisionRow | None:
         """The newest final decision on a part no later than `part`.
 

@@ -62,3 +62,42 @@ def test_html_report_shows_the_chart_in_chromium(tmp_path):
     # and it sits inside the chart area (below the heading, left part of the page)
     rows, cols = np.nonzero(band)
     assert rows.min() > 60 and cols.max() < 1030
+
+
+def test_the_chart_marks_the_first_reading_of_a_re_measured_part(tmp_path):
+    from dataclasses import replace
+
+    from matplotlib.image import imread
+
+    from ncpost.report import REMEASURED_COLOR
+
+    orange = np.array([int(REMEASURED_COLOR[i:i + 2], 16) for i in (1, 3, 5)]) / 255
+
+    def orange_pixels(run: Run) -> int:
+        png = tmp_path / "chart.png"
+        png.write_bytes(chart_png(run))
+        return int(np.all(np.abs(imread(png)[..., :3] - orange) < 0.02, axis=-1).sum())
+
+    assert orange_pixels(RUN) == 0
+    assert orange_pixels(replace(RUN, remeasured=((3, 9.452),))) > 40  # marker and legend
+
+
+def test_run_from_state_takes_the_re_measures_from_the_store(tmp_path):
+    from dataclasses import replace
+
+    from ncpost.report import report_html, run_from_state
+    from ncpost.store import Store
+    from tests.test_store import decision, reading
+
+    with Store(tmp_path) as store, store.transaction():
+        rid = store.add_reading(reading("a.json", 1))
+        store.add_decision(rid, decision(1, 0.0, "0"))
+        rid = store.add_reading(reading("b.json", 2, "9.4571"))
+        store.add_decision(rid, replace(decision(2, 0.0, "0", final=False), measured=9.4571,
+                                        action="remeasure"))
+        rid = store.add_reading(reading("c.json", 2, "9.4352"))
+        store.add_decision(rid, replace(decision(2, 0.0, "0"), measured=9.4352, action="hold"))
+    run = run_from_state(tmp_path)
+    assert run.parts == (1, 2) and run.measured == (9.4362, 9.4352)
+    assert run.remeasured == ((2, 9.4571),)
+    assert "<li>part 2: first reading 9.4571, measured again</li>" in report_html(run)
