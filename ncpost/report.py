@@ -70,7 +70,7 @@ def chart_png(run: Run) -> bytes:
                      va="bottom", ha="right")
     top.set_ylabel("dimension (mm)")
     top.set_title(run.title)
-    top.legend(loc="upper left", fontsize=8, ncol=2)
+    top.legend(loc="best", fontsize=8, ncol=2)  # not over a far first reading
     top.grid(alpha=0.3)
     bottom.step(run.parts, run.compensation, where="mid", color="#9467bd")
     bottom.axhline(0, color="grey", linewidth=0.6)
