@@ -1,7 +1,7 @@
 """A fleet on one broker: N real `ncpost serve`, a real Mosquitto restarted in the middle.
 
 Each machine is a real `ncpost serve --profile <its own>` with [mqtt] pointing at a Mosquitto
-on loopback, fed by the demo's simulated grinder (ncpost.grinder: each part ground with the
+on loopback, fed by the demo's simulated grinder (ncpost.sim.grinder: each part ground with the
 program really in the machine's job folder, its reading written into the inbox as the gauge
 listener writes it) at one part per `--interval` seconds. A subscriber with a persistent session
 takes every decision message; halfway the broker is stopped and started again.
@@ -34,10 +34,10 @@ sys.path.insert(0, str(ROOT))
 
 from ncpost.gauge.listener import write_record  # noqa: E402
 from ncpost.gauge.records import MeasurementRecord  # noqa: E402
-from ncpost.grinder import SimulatedGrinder  # noqa: E402
 from ncpost.plant.mosquitto import Mosquitto  # noqa: E402
 from ncpost.profile import load_profile  # noqa: E402
-from ncpost.series import load_series  # noqa: E402
+from ncpost.sim.grinder import SimulatedGrinder  # noqa: E402
+from ncpost.sim.series import load_series  # noqa: E402
 
 SCENARIO = ROOT / "ncpost" / "data" / "scenarios" / "table2_baseline.csv"
 

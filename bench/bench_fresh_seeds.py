@@ -18,10 +18,17 @@ import argparse
 from collections import defaultdict
 
 from ncpost import scenarios
-from ncpost.bench import BOUND, WITHOUT_EVENTS, Scenario, bench_law, bound_result, out_of_tolerance
 from ncpost.laws import LAWS
 from ncpost.profile import load_profile
-from ncpost.replay import replay
+from ncpost.sim.bench import (
+    BOUND,
+    WITHOUT_EVENTS,
+    Scenario,
+    bench_law,
+    bound_result,
+    out_of_tolerance,
+)
+from ncpost.sim.replay import replay
 
 MODELS = {
     "wheel_wear": scenarios.wheel_wear,

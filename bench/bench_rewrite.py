@@ -19,8 +19,9 @@ import time
 from decimal import Decimal
 from pathlib import Path
 
-from ncpost.gcode import rewrite_file, samples
+from ncpost.gcode import rewrite_file
 from ncpost.profile import load_profile
+from ncpost.sim import samples
 
 PROFILES = {"fanuc": "paper_insert_grinder", "sinumerik": "insert_grinder_sinumerik",
             "linuxcnc": "insert_grinder_linuxcnc"}

@@ -11,9 +11,9 @@ import subprocess
 import sys
 import time
 
-from ncpost.bench import load_scenarios, run_bench
 from ncpost.laws import LAWS
 from ncpost.profile import load_profile
+from ncpost.sim.bench import load_scenarios, run_bench
 
 
 def main() -> None:

@@ -67,8 +67,8 @@ def replay(
     from ncpost.fsutil import atomic_write_text
     from ncpost.laws import make_law
     from ncpost.profile import load_profile
-    from ncpost.replay import replay as run_replay
-    from ncpost.series import load_series
+    from ncpost.sim.replay import replay as run_replay
+    from ncpost.sim.series import load_series
 
     prof = load_profile(profile)
     the_law = make_law(prof, law, parse_params(param))
@@ -211,7 +211,7 @@ def gauge_emulate(
     """Emulate the ND 28x counter; prints the device to connect to as its first line."""
     from ncpost.gauge.emulator import Emulator, parse_fault, series_readings
     from ncpost.profile import load_profile
-    from ncpost.series import load_series
+    from ncpost.sim.series import load_series
 
     prof = load_profile(profile)
     values = series_readings(load_series(series))
@@ -299,8 +299,8 @@ def serve(
     http: HttpOpt = None,
 ) -> None:
     """The shop-floor service: listener + watcher + law + rewriter + drop, until SIGTERM/SIGINT."""
+    from ncpost.loop.service import EventLog, resolve_config, run_service
     from ncpost.profile import load_profile
-    from ncpost.service import EventLog, resolve_config, run_service
 
     config = resolve_config(load_profile(profile), port=port, inbox=inbox, jobs=jobs,
                             state=state, master=master, log_file=log_file)
@@ -353,7 +353,7 @@ def history(
     as_json: Annotated[bool, typer.Option("--json", help="print the JSON list")] = False,
 ) -> None:
     """The decisions made so far, oldest first."""
-    from ncpost.store import Store
+    from ncpost.loop.store import Store
 
     with Store(state, create=False, check=True) as store:
         rows = store.history()
@@ -380,7 +380,7 @@ def alarm_list(
     as_json: Annotated[bool, typer.Option("--json", help="print a JSON list")] = False,
 ) -> None:
     """Open alarms (not acknowledged, or holding compensation until `ncpost resume`)."""
-    from ncpost.store import Store
+    from ncpost.loop.store import Store
 
     with Store(state, create=False, check=True) as store:
         rows = [a.to_dict() for a in store.alarms(open_only=not show_all)]
@@ -402,8 +402,8 @@ def alarm_ack(
     action: Annotated[str | None, typer.Option(help="what was done ([web] ack_actions)")] = None,
 ) -> None:
     """Acknowledge alarms; their files go. A holding alarm keeps holding until `ncpost resume`."""
-    from ncpost.alarms import sync_alarm_files
-    from ncpost.store import Store
+    from ncpost.loop.alarms import sync_alarm_files
+    from ncpost.loop.store import Store
 
     if not ids and not ack_all:
         raise BadInput("name the alarm ids to acknowledge, or --all", key="ids")
@@ -425,8 +425,8 @@ def resume(
     by: ByOpt = None,
 ) -> None:
     """Resume compensating after a holding alarm (acknowledges it): the next part is learned."""
-    from ncpost.alarms import AlarmKind, sync_alarm_files
-    from ncpost.store import Store
+    from ncpost.loop.alarms import AlarmKind, sync_alarm_files
+    from ncpost.loop.store import Store
 
     own_command = (AlarmKind.STATE_MISMATCH,)
     with Store(state, create=False, check=True) as store:
@@ -449,9 +449,9 @@ app.add_typer(state_app, name="state")
 
 
 def _settle(state: Path, action: str, note: str | None) -> None:
-    from ncpost.alarms import sync_alarm_files
-    from ncpost.statecheck import settle
-    from ncpost.store import Store
+    from ncpost.loop.alarms import sync_alarm_files
+    from ncpost.loop.statecheck import settle
+    from ncpost.loop.store import Store
 
     with Store(state, create=False, check=True) as store:
         base, released = settle(store, action, note)  # type: ignore[arg-type]
@@ -481,8 +481,8 @@ def state_confirm_part(
 ) -> None:
     """Confirm a part number jump: the service learns the held reading of PART (and of any
     later held part) and counts on from there."""
-    from ncpost.alarms import AlarmKind, sync_alarm_files
-    from ncpost.store import Store
+    from ncpost.loop.alarms import AlarmKind, sync_alarm_files
+    from ncpost.loop.store import Store
 
     with Store(state, create=False, check=True) as store:
         held = [r for r in store.unconfirmed(part) if r.part == part]
@@ -583,8 +583,8 @@ def bench(
     """Every law on every scenario, side by side; the best figure of each row is marked *."""
     from rich.console import Console
 
-    from ncpost.bench import load_scenarios, run_bench, run_limits, table
     from ncpost.profile import load_profile
+    from ncpost.sim.bench import load_scenarios, run_bench, run_limits, table
 
     if gain is not None and (gain != gain or gain == 0 or abs(gain) == float("inf")):
         raise BadInput("--gain must be a finite number other than 0", key="--gain")
@@ -632,7 +632,7 @@ def demo(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TimeElapsedColumn
     from rich.table import Table
 
-    from ncpost.demo import Demo, summary_table
+    from ncpost.sim.demo import Demo, summary_table
 
     console = Console(stderr=as_json)
     listen = _listen(http, None)
@@ -677,7 +677,7 @@ def report(
 ) -> None:
     """Run chart and capability summary of what the service saw."""
     from ncpost.profile import load_profile
-    from ncpost.report import run_from_state, summary_rows, write_report
+    from ncpost.sim.report import run_from_state, summary_rows, write_report
 
     run = run_from_state(state, load_profile(profile) if profile else None)
     write_report(run, output)

@@ -19,9 +19,9 @@ from pydantic import (
     model_validator,
 )
 
-from ncpost.alarms import AlarmKind
 from ncpost.errors import BadInput
 from ncpost.laws.registry import check_law
+from ncpost.loop.alarms import AlarmKind
 
 
 def shipped_folder(name: str) -> Path:

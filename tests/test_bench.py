@@ -11,7 +11,10 @@ from pathlib import Path
 
 import pytest
 
-from ncpost.bench import (
+from ncpost.errors import BadInput
+from ncpost.laws import LAWS, make_law
+from ncpost.profile import load_profile
+from ncpost.sim.bench import (
     BOUND,
     WITHOUT_EVENTS,
     Scenario,
@@ -23,12 +26,9 @@ from ncpost.bench import (
     run_limits,
     table,
 )
-from ncpost.errors import BadInput
-from ncpost.laws import LAWS, make_law
-from ncpost.profile import load_profile
-from ncpost.replay import replay
-from ncpost.scenarios import SUITE, default_dir, generate
-from ncpost.series import Series, load_series, write_series
+from ncpost.sim.replay import replay
+from ncpost.sim.scenarios import SUITE, default_dir, generate
+from ncpost.sim.series import Series, load_series, write_series
 
 SHORT = 25  # parts of each scenario in the quick runs
 

@@ -4,7 +4,7 @@ import math
 
 import pytest
 
-from ncpost.capability import capability, wear_capability
+from ncpost.sim.capability import capability, wear_capability
 
 
 def test_small_series_by_hand():

@@ -21,8 +21,8 @@ from hypothesis import strategies as st
 
 from ncpost.cli import checked_offset, command_tree, offset_limit, package_version, run
 from ncpost.errors import BadInput
+from ncpost.loop.store import NewAlarm, Store
 from ncpost.profile import PROFILE_DIR, load_profile, profile_from_dict
-from ncpost.store import NewAlarm, Store
 from ncpost.terminal import printable
 from tests.conftest import ROOT, run_ncpost
 
@@ -179,7 +179,7 @@ def test_printable_leaves_no_control_character(text: str) -> None:
 def fill_store(folder: Path, texts: list[str]) -> None:
     from decimal import Decimal as D
 
-    from ncpost.store import NewDecision, Reading
+    from ncpost.loop.store import NewDecision, Reading
 
     with Store(folder) as store:
         for part, text in enumerate(texts, start=1):

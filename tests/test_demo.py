@@ -9,10 +9,10 @@ from pathlib import Path
 
 import pytest
 
-from ncpost.capability import capability
-from ncpost.demo import DemoResult, scenario_path, summary_table
-from ncpost.grinder import with_noise
-from ncpost.series import Series, load_series, write_series
+from ncpost.sim.capability import capability
+from ncpost.sim.demo import DemoResult, scenario_path, summary_table
+from ncpost.sim.grinder import with_noise
+from ncpost.sim.series import Series, load_series, write_series
 from tests.conftest import run_ncpost
 from tests.test_report import png_size
 

@@ -15,7 +15,7 @@ from ncpost.errors import BadInput
 from ncpost.gauge.emulator import Emulator, Fault, Part, series_readings
 from ncpost.gauge.records import STX, format_line
 from ncpost.gauge.serialport import open_serial
-from ncpost.series import parse_series
+from ncpost.sim.series import parse_series
 from tests.test_gauge_cli import first_line, ncpost
 from tests.test_gauge_pty import GAUGE, read_lines, served
 

@@ -20,10 +20,10 @@ from test_service_helpers import (
     write_record,
 )
 
+from ncpost.loop.store import Store
 from ncpost.process_events import EventKind, ProcessEvent, write_event
 from ncpost.profile import load_profile
-from ncpost.report import run_from_state
-from ncpost.store import Store
+from ncpost.sim.report import run_from_state
 
 WEAR = Decimal("0.00025")
 
@@ -140,8 +140,8 @@ def test_history_and_report_show_the_events(tmp_path):
 def test_the_demo_tells_the_service_of_the_dressings_and_charts_them(tmp_path):
     """`ncpost demo --scenario wheel_wear`: the simulated machine writes the dressing before
     part 36 into the inbox; the service stores it, the run chart marks it."""
-    from ncpost.demo import Demo
-    from ncpost.report import chart_png
+    from ncpost.sim.demo import Demo
+    from ncpost.sim.report import chart_png
 
     run = Demo(scenario="wheel_wear", law="robust", parts=40, speed=20.0, noise=0.0, seed=1,
                keep=True, chart=tmp_path / "chart.png")
@@ -159,7 +159,7 @@ def test_a_state_of_schema_1_gains_the_events_table_and_keeps_its_data(tmp_path)
     import re
     import sqlite3
 
-    from ncpost.store import DB_NAME, MIGRATIONS, SCHEMA_VERSION
+    from ncpost.loop.store import DB_NAME, MIGRATIONS, SCHEMA_VERSION
 
     db = sqlite3.connect(tmp_path / DB_NAME)
     for statement in re.sub(r"--[^\n]*", "", MIGRATIONS[0]).split(";"):

@@ -20,9 +20,9 @@ from ncpost.errors import BadInput
 from ncpost.gcode import ENCODING, ERRORS
 from ncpost.gcode.engine import rewrite_pieces
 from ncpost.gcode.plan import PlanCache, build_plan
+from ncpost.loop.service import MasterRefused, drop_program, program_for
+from ncpost.loop.store import DecisionRow
 from ncpost.profile import profile_from_dict
-from ncpost.service import MasterRefused, drop_program, program_for
-from ncpost.store import DecisionRow
 
 HEADER = {"fanuc": "(NCPOST PART=7)", "linuxcnc": "(NCPOST PART=7)",
           "sinumerik": "; NCPOST PART=7"}

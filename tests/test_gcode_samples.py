@@ -9,8 +9,9 @@ from pathlib import Path
 import pytest
 
 from ncpost.errors import BadInput
-from ncpost.gcode import header_comment, measure_shift, rewrite_file, rewrite_lines, samples
+from ncpost.gcode import header_comment, measure_shift, rewrite_file, rewrite_lines
 from ncpost.profile import load_profile, profile_relative
+from ncpost.sim import samples
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_programs"
 

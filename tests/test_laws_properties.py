@@ -17,8 +17,8 @@ from hypothesis import strategies as st
 
 from ncpost.laws import ACTIONS, LAWS, Law, Settings, law_from_state
 from ncpost.process_events import EventKind
-from ncpost.replay import replay
-from ncpost.series import Series
+from ncpost.sim.replay import replay
+from ncpost.sim.series import Series
 
 SETTINGS = Settings()  # the paper's: desired 9.435, e_lim 0.003, c_max 0.01, com_limit 0.05
 STEP = Decimal("0.0002")  # resolution 0.0001 mm of X at 0.5 mm of X per mm of dimension

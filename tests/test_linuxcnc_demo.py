@@ -7,9 +7,9 @@ import shutil
 import pytest
 
 from ncpost.controls.linuxcnc.grinding import finish_pass_line
-from ncpost.demo import scenario_path
-from ncpost.grinder import with_noise
-from ncpost.series import load_series, write_series
+from ncpost.sim.demo import scenario_path
+from ncpost.sim.grinder import with_noise
+from ncpost.sim.series import load_series, write_series
 from tests.conftest import ROOT, require_tool, run_ncpost
 from tests.test_demo import assert_same_parts
 

@@ -13,10 +13,10 @@ from pathlib import Path
 import pytest
 
 from ncpost.gcode.program_end import missing_end
-from ncpost.master import MasterRefused, MasterUnsettled, MasterWatch
+from ncpost.loop.master import MasterRefused, MasterUnsettled, MasterWatch
+from ncpost.loop.service import drop_program
+from ncpost.loop.store import DecisionRow, DropStatus
 from ncpost.profile import profile_from_dict
-from ncpost.service import drop_program
-from ncpost.store import DecisionRow, DropStatus
 
 ROOT = Path(__file__).resolve().parent.parent
 SAMPLES = {

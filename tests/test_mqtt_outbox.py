@@ -8,8 +8,8 @@ import json
 import pytest
 from test_store import decision, reading
 
+from ncpost.loop.store import NewAlarm, Store
 from ncpost.plant.mqtt import Outbox
-from ncpost.store import NewAlarm, Store
 
 
 def add(store: Store, part: int) -> int:

@@ -26,8 +26,8 @@ from test_service_helpers import (
 )
 
 from ncpost.laws import dec, make_law
+from ncpost.loop.store import DecisionRow, Store
 from ncpost.profile import Profile, load_profile
-from ncpost.store import DecisionRow, Store
 
 PARTS = 20
 GONE = 8  # the part whose reading goes missing

@@ -28,7 +28,7 @@ def test_built_in_defaults_equal_the_shipped_default_profile():
 
 
 def test_hold_on_takes_every_alarm_kind_and_the_error_lists_them():
-    from ncpost.alarms import KINDS, AlarmKind
+    from ncpost.loop.alarms import KINDS, AlarmKind
 
     assert set(KINDS) == set(AlarmKind)  # every kind is described for the operator
     for kind in AlarmKind:

@@ -9,8 +9,8 @@ import pytest
 from ncpost.laws import Law, Settings, law_from_state, make_law
 from ncpost.process_events import EventKind
 from ncpost.profile import load_profile
-from ncpost.replay import COLUMNS, replay
-from ncpost.series import Series, load_series
+from ncpost.sim.replay import COLUMNS, replay
+from ncpost.sim.series import Series, load_series
 from tests.conftest import DATA, run_ncpost
 
 PAPER_TABLE2_IN_TOLERANCE = 65

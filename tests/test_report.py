@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from ncpost.errors import BadInput
-from ncpost.report import Run, chart_png, report_html, summary_rows, write_report
+from ncpost.sim.report import Run, chart_png, report_html, summary_rows, write_report
 from tests.conftest import require_tool
 
 RUN = Run(
@@ -72,7 +72,7 @@ def test_the_chart_marks_the_first_reading_of_a_re_measured_part(tmp_path):
 
     from matplotlib.image import imread
 
-    from ncpost.report import REMEASURED_COLOR
+    from ncpost.sim.report import REMEASURED_COLOR
 
     orange = np.array([int(REMEASURED_COLOR[i:i + 2], 16) for i in (1, 3, 5)]) / 255
 
@@ -89,8 +89,8 @@ def test_the_chart_marks_the_first_reading_of_a_re_measured_part(tmp_path):
 def test_run_from_state_takes_the_re_measures_from_the_store(tmp_path):
     from dataclasses import replace
 
-    from ncpost.report import report_html, run_from_state
-    from ncpost.store import Store
+    from ncpost.loop.store import Store
+    from ncpost.sim.report import report_html, run_from_state
     from tests.test_store import decision, reading
 
     with Store(tmp_path) as store, store.transaction():

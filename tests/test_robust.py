@@ -14,8 +14,8 @@ from ncpost.errors import BadInput
 from ncpost.laws import LAWS, Settings, law_from_state, make_law
 from ncpost.process_events import EventKind
 from ncpost.profile import load_profile
-from ncpost.replay import replay
-from ncpost.series import Series
+from ncpost.sim.replay import replay
+from ncpost.sim.series import Series
 
 SETTINGS = Settings()
 DESIRED = SETTINGS.desired

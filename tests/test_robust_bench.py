@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import pytest
 
-from ncpost.bench import (
+from ncpost.profile import load_profile
+from ncpost.sim.bench import (
     BOUND,
     WITHOUT_EVENTS,
     load_scenarios,
@@ -19,7 +20,6 @@ from ncpost.bench import (
     run_limits,
     totals,
 )
-from ncpost.profile import load_profile
 
 pytestmark = pytest.mark.slow
 

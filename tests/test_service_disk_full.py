@@ -27,7 +27,7 @@ from test_service_helpers import (
     write_record,
 )
 
-from ncpost.store import DB_NAME, Store
+from ncpost.loop.store import DB_NAME, Store
 
 
 @contextlib.contextmanager

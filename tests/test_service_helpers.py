@@ -19,9 +19,9 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any, Literal
 
+from ncpost.loop.service import QUARANTINE, EventLog, Service, resolve_config
+from ncpost.loop.store import Store
 from ncpost.profile import load_profile
-from ncpost.service import QUARANTINE, EventLog, Service, resolve_config
-from ncpost.store import Store
 
 # A small periphery pass in FANUC syntax: X words with decimal points, under G90.
 MASTER = """%
@@ -277,8 +277,8 @@ class InProcessService:
         import io
         import threading
 
+        from ncpost.loop.service import EventLog, Service, resolve_config
         from ncpost.profile import load_profile
-        from ncpost.service import EventLog, Service, resolve_config
 
         profile = load_profile(write_profile(root, law=law, service=service))
         self.config = resolve_config(profile)

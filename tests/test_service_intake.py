@@ -25,7 +25,7 @@ from test_service_helpers import (
     write_record,
 )
 
-from ncpost.store import Store
+from ncpost.loop.store import Store
 
 
 @pytest.fixture

@@ -18,7 +18,7 @@ from test_service_helpers import (
     write_record,
 )
 
-from ncpost.store import Store
+from ncpost.loop.store import Store
 
 
 def decide(root: Path, part: int, size: str = "9.4380") -> None:

@@ -22,9 +22,9 @@ from test_service_helpers import (
 
 from ncpost.laws import LAWS, register
 from ncpost.laws.smtilc import SMTILC
+from ncpost.loop.service import EventLog, Service, resolve_config
+from ncpost.loop.store import Store
 from ncpost.profile import load_profile
-from ncpost.service import EventLog, Service, resolve_config
-from ncpost.store import Store
 
 
 class Screening(SMTILC):

@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from test_service_helpers import Serve, ncpost, write_profile
 
-from ncpost.store import DB_NAME, Reading, Store
+from ncpost.loop.store import DB_NAME, Reading, Store
 
 
 @pytest.mark.parametrize(("settings", "says"), [

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 from watchdog.events import EventsLostEvent
 
-from ncpost.watcher import InboxWatcher
+from ncpost.loop.watcher import InboxWatcher
 
 
 @pytest.fixture

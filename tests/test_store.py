@@ -8,9 +8,9 @@ from decimal import Decimal
 
 import pytest
 
-from ncpost.alarms import sync_alarm_files
 from ncpost.errors import BadInput
-from ncpost.store import DB_NAME, SCHEMA_VERSION, NewAlarm, NewDecision, Reading, Store
+from ncpost.loop.alarms import sync_alarm_files
+from ncpost.loop.store import DB_NAME, SCHEMA_VERSION, NewAlarm, NewDecision, Reading, Store
 
 
 def reading(name: str, part: int, dim: str = "9.4362") -> Reading:

@@ -11,8 +11,8 @@ import pytest
 from test_service_helpers import Serve, ncpost, record_text, wait_until, write_profile, write_record
 from web_helpers import EventReader, add_part, free_port, http, make_state, page_server
 
+from ncpost.loop.store import Store
 from ncpost.profile import profile_from_dict
-from ncpost.store import Store
 from ncpost.web.security import CSP, TOKEN_FILE, ensure_token
 
 
@@ -296,7 +296,7 @@ def test_sigterm_while_the_service_is_still_starting_stops_it_cleanly(tmp_path):
 
 
 def test_the_page_gets_every_open_alarm_and_the_newest_closed_ones(tmp_path):
-    from ncpost.store import NewAlarm
+    from ncpost.loop.store import NewAlarm
     from ncpost.web.app import CLOSED_SHOWN
 
     state = make_state(tmp_path)  # alarm 1 holds, alarm 2 is open

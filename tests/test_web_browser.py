@@ -24,8 +24,8 @@ from test_service_helpers import Serve, ncpost, wait_until, write_profile
 from web_helpers import add_part, chromium, free_port, http, page_server
 
 from ncpost.gauge.emulator import Emulator, Fault, Part
+from ncpost.loop.store import NewAlarm, NewDecision, Reading, Store
 from ncpost.profile import load_profile
-from ncpost.store import NewAlarm, NewDecision, Reading, Store
 
 HOSTILE = '<script>window.pwned=1</script><img src=x onerror="window.pwned=2">'
 POINTS = "svg.control-chart circle.point"

@@ -10,7 +10,7 @@ import sqlite3
 from test_service_helpers import ncpost
 from web_helpers import make_state
 
-from ncpost.store import DB_NAME, MIGRATIONS, SCHEMA_VERSION, Store
+from ncpost.loop.store import DB_NAME, MIGRATIONS, SCHEMA_VERSION, Store
 
 HISTORY_KEYS = {"part", "measured", "action", "compensation_next", "offset_next", "program",
                 "program_sha256", "reason"}

@@ -15,9 +15,9 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
-from ncpost.alarms import sync_alarm_files
+from ncpost.loop.alarms import sync_alarm_files
+from ncpost.loop.store import NewAlarm, NewDecision, Reading, Store
 from ncpost.profile import Profile
-from ncpost.store import NewAlarm, NewDecision, Reading, Store
 
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--no-first-run",

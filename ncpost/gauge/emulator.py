@@ -40,7 +40,7 @@ from ncpost.gauge.records import VALUE_WIDTH, format_line
 from ncpost.gauge.serialport import QUANTUM, open_serial
 from ncpost.numbers import dec
 from ncpost.profile import Gauge, Profile
-from ncpost.series import Series
+from ncpost.sim.series import Series
 
 LogFn = Callable[[dict[str, Any]], None]
 

@@ -9,9 +9,9 @@ from pathlib import Path
 
 from ncpost.errors import BadInput
 from ncpost.fsutil import atomic_writer
+from ncpost.loop.store import Store
 from ncpost.plant.dfq import dfq_bytes
 from ncpost.plant.features import Feature, FeatureReading, features, readings, state_profile
-from ncpost.store import Store
 
 CSV_COLUMNS = ("feature", "part", "value", "k0002", "use", "measured_at", "record", "reason")
 

@@ -15,8 +15,8 @@ from pathlib import Path
 
 from ncpost.errors import BadInput
 from ncpost.laws import dec
+from ncpost.loop.store import Store
 from ncpost.profile import Profile, load_profile
-from ncpost.store import Store
 
 MAIN = "main"
 

@@ -30,11 +30,11 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import urlsplit
 
-from ncpost.alarms import AlarmKind
 from ncpost.errors import BadInput
+from ncpost.loop.alarms import AlarmKind
+from ncpost.loop.store import Store
 from ncpost.plant.features import MAIN
 from ncpost.profile import Mqtt, Profile, profile_relative
-from ncpost.store import Store
 
 CURSOR_KEY = "mqtt.published"
 LINK_ALARM = AlarmKind.PLANT_LINK
@@ -309,8 +309,8 @@ class Publisher:
         self._was_up.set()
 
     def _sync_link_alarm(self, store: Store, broker: str, up: bool) -> None:
-        from ncpost.alarms import sync_alarm_files
-        from ncpost.store import NewAlarm
+        from ncpost.loop.alarms import sync_alarm_files
+        from ncpost.loop.store import NewAlarm
 
         with self._alarm_lock:
             reasons, self._pending_down = self._pending_down, []
@@ -334,8 +334,8 @@ class Publisher:
             self._logged_up = False  # lost, its reason comes with the next look
 
     def _config_failed(self, store: Store, why: str) -> None:
-        from ncpost.alarms import sync_alarm_files
-        from ncpost.store import NewAlarm
+        from ncpost.loop.alarms import sync_alarm_files
+        from ncpost.loop.store import NewAlarm
 
         self.log("mqtt_down", broker=self.config.url, detail=why)
         with store.transaction():

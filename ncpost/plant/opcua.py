@@ -43,9 +43,9 @@ from urllib.parse import urlsplit
 
 from ncpost.errors import BadInput
 from ncpost.laws import dec
+from ncpost.loop.store import Store
 from ncpost.plant.features import features
 from ncpost.profile import Profile
-from ncpost.store import Store
 
 NAMESPACE = "urn:ncpost"
 POLL = 0.05

@@ -21,10 +21,10 @@ from starlette.responses import FileResponse, JSONResponse, Response
 from starlette.routing import Mount, Route
 from starlette.staticfiles import StaticFiles
 
-from ncpost.alarms import sync_alarm_files
 from ncpost.errors import BadInput
+from ncpost.loop.alarms import sync_alarm_files
+from ncpost.loop.store import Store
 from ncpost.profile import Profile
-from ncpost.store import Store
 from ncpost.web.feed import Cursor, StoreFeed
 from ncpost.web.security import SecurityHeaders, authorized, ensure_token
 from ncpost.web.sse import Message, changes, event_response

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ncpost.loop.store import Store
 from ncpost.profile import Profile
-from ncpost.store import Store
 from ncpost.web.projection import (
     MAIN,
     DecisionIn,

@@ -11,8 +11,8 @@ from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
-from ncpost.capability import capability
 from ncpost.laws.base import dec
+from ncpost.sim.capability import capability
 
 MAIN = "main"  # the one feature of a profile without [[feature]]
 MR_TO_LIMIT = 2.66  # individuals chart: 3 / d2 with d2 = 1.128 for moving ranges of two
@@ -26,7 +26,7 @@ class FeatureSpec:
     e_lim: float
 
     def in_tolerance(self, value: float) -> bool:
-        """Strict, in exact decimals, as ncpost.capability counts."""
+        """Strict, in exact decimals, as ncpost.sim.capability counts."""
         return abs(dec(self.desired) - dec(value)) < dec(self.tolerance)
 
 

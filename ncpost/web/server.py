@@ -18,7 +18,7 @@ from typing import Any
 
 from ncpost.web.address import url_of
 
-Log = Callable[..., None]  # ncpost.service.EventLog: log(event, **fields)
+Log = Callable[..., None]  # ncpost.loop.service.EventLog: log(event, **fields)
 
 
 class _ToEventLog(logging.Handler):

@@ -24,9 +24,9 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any, Literal
 
-from ncpost.alarms import AlarmKind
 from ncpost.errors import BadInput
-from ncpost.store import DB_NAME, Alarm, Store, now
+from ncpost.loop.alarms import AlarmKind
+from ncpost.loop.store import DB_NAME, Alarm, Store, now
 
 _HEADER = re.compile(rb"NCPOST PART=(\d{1,18}) COM=([-+]?\d{1,6}(?:\.\d{1,18})?) "
                      rb"OFFSET=([-+]?\d{1,6}(?:\.\d{1,18})?) LAW=([A-Za-z0-9_.+-]{1,40})")

@@ -14,11 +14,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ncpost.errors import BadInput
+from ncpost.loop.store import NewEvent
 from ncpost.process_events import ProcessEvent, parse_event
-from ncpost.store import NewEvent
 
 if TYPE_CHECKING:
-    from ncpost.service import Service
+    from ncpost.loop.service import Service
 
 
 @dataclass(frozen=True)
@@ -61,7 +61,7 @@ def apply_event(service: Service, item: EventFile) -> None:
     running = service.applied_for(part)
     if (last is not None and not store.holding()
             and law.settings.counts(outcome.compensation_next) != law.settings.counts(running)):
-        from ncpost.service import MasterRefused, MasterUnsettled, drop_program
+        from ncpost.loop.service import MasterRefused, MasterUnsettled, drop_program
 
         s = law.settings
         for_part = replace(last, part=part - 1 - queue, compensation_next=outcome.compensation_next,

@@ -17,7 +17,7 @@ Without them a series runs with gain 1 and queue 0, so any folder of series CSVs
 
 Regenerate the shipped suite (the files are committed; a test checks they match):
 
-    python -m ncpost.scenarios [DIR]
+    python -m ncpost.sim.scenarios [DIR]
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from importlib import resources
 from pathlib import Path
 
 from ncpost.process_events import EventKind
-from ncpost.series import Series, load_series, write_series
+from ncpost.sim.series import Series, load_series, write_series
 
 DESIRED = 9.435
 # Part-to-part scatter of a precision grinder at the gauge: 1 um (Table 2's steady stretch,

@@ -19,7 +19,7 @@ import numpy as np
 from ncpost.errors import BadInput
 from ncpost.laws.base import dec
 from ncpost.profile import Profile
-from ncpost.series import Series
+from ncpost.sim.series import Series
 
 GAUGE_STEP = Decimal("0.0001")  # the MT 60K counter shows 4 decimals in mm
 HEADER_PART = re.compile(r"NCPOST PART=(\d+)")

@@ -1,9 +1,9 @@
 """Every law on every scenario, side by side (docs/interface.md, section 5).
 
 A scenario is a series CSV; its file name may carry how the plant differs from the profile
-(`NAME__gain=G__queue=Q.csv`, see ncpost.scenarios). Each law runs with the profile's shared
+(`NAME__gain=G__queue=Q.csv`, see ncpost.sim.scenarios). Each law runs with the profile's shared
 settings and its own documented default parameters (the profile's own law with the profile's
-parameters), in closed loop through ncpost.replay, so the figures are the replay's figures.
+parameters), in closed loop through ncpost.sim.replay, so the figures are the replay's figures.
 """
 
 from __future__ import annotations
@@ -18,9 +18,9 @@ from rich.table import Table
 
 from ncpost.errors import BadInput
 from ncpost.laws import LAWS, Law, Param, dec, law_class, make_law, settings_from_profile
-from ncpost.replay import Result, replay
-from ncpost.scenarios import default_dir
-from ncpost.series import Series, load_series
+from ncpost.sim.replay import Result, replay
+from ncpost.sim.scenarios import default_dir
+from ncpost.sim.series import Series, load_series
 
 METRICS = ("in_tolerance_after_first", "max_abs_error_after_first", "rms_error")
 PLANT_KEYS = {"gain": float, "queue": int}

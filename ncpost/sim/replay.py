@@ -15,7 +15,7 @@ from decimal import Decimal
 from typing import Any
 
 from ncpost.laws import Law, dec
-from ncpost.series import Series
+from ncpost.sim.series import Series
 
 COLUMNS = (
     "part", "uncompensated", "compensation", "dimension", "measured", "error",

@@ -13,7 +13,7 @@ from enum import StrEnum
 from pathlib import Path
 
 from ncpost.fsutil import atomic_writer
-from ncpost.store import Alarm, Store
+from ncpost.loop.store import Alarm, Store
 
 ALARM_DIR = "alarms"
 

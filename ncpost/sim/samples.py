@@ -6,7 +6,7 @@ programmed as the distance of the wheel face from the insert axis (the wheel rad
 is taken care of by the work offset), so for each C angle X is where a 350 mm wheel touches the
 rounded rhombus. Larger X leaves a larger insert: the profile's `axis_per_dimension = 0.5`.
 
-`python -m ncpost.gcode.samples [DIR]` writes sample_programs/insert_35deg_*; the benchmark
+`python -m ncpost.sim.samples [DIR]` writes sample_programs/insert_35deg_*; the benchmark
 repeats the passes to make programs of any size.
 """
 

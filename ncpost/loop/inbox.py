@@ -1,7 +1,7 @@
 """What the inbox may hold and how it is read: regular record files only, never blocking,
 never following a link; names that fit the archive; errors that are the state folder's.
 
-The service's intake (ncpost.service) reads every inbox entry through `read_record_file`, so no
+The service's intake (ncpost.loop.service) reads every inbox entry through `read_record_file`, so no
 entry (a FIFO, a device, a link to /dev/zero, a huge file) can hang it, exhaust its memory or
 have it open something outside the inbox.
 """

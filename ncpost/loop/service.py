@@ -31,11 +31,12 @@ from decimal import Decimal
 from pathlib import Path
 from typing import IO, TYPE_CHECKING, Any
 
-from ncpost.alarms import AlarmKind, sync_alarm_files
 from ncpost.errors import BadInput
-from ncpost.event_intake import EventFile, apply_event, load_event
 from ncpost.fsutil import atomic_writer, fsync_dir
-from ncpost.inbox import (
+from ncpost.laws import Decision, Law, dec, law_from_state, make_law
+from ncpost.loop.alarms import AlarmKind, sync_alarm_files
+from ncpost.loop.event_intake import EventFile, apply_event, load_event
+from ncpost.loop.inbox import (
     RefusedEntry,
     archive_name,
     read_record_file,
@@ -44,8 +45,7 @@ from ncpost.inbox import (
     shown,
     state_trouble,
 )
-from ncpost.laws import Decision, Law, dec, law_from_state, make_law
-from ncpost.master import (
+from ncpost.loop.master import (
     MasterCopy,
     MasterRefused,
     MasterUnsettled,
@@ -54,9 +54,7 @@ from ncpost.master import (
     read_master,
     refusal,
 )
-from ncpost.process_events import is_event_record
-from ncpost.profile import Profile, profile_relative
-from ncpost.statecheck import (
+from ncpost.loop.statecheck import (
     baseline,
     disagreement,
     fresh_state,
@@ -64,7 +62,7 @@ from ncpost.statecheck import (
     record_mismatch,
     set_reset_program,
 )
-from ncpost.store import (
+from ncpost.loop.store import (
     Alarm,
     DecisionRow,
     DropStatus,
@@ -75,7 +73,9 @@ from ncpost.store import (
     Store,
     now,
 )
-from ncpost.watcher import InboxWatcher
+from ncpost.loop.watcher import InboxWatcher
+from ncpost.process_events import is_event_record
+from ncpost.profile import Profile, profile_relative
 
 if TYPE_CHECKING:
     from ncpost.gcode.plan import Plan, PlanCache
@@ -434,7 +434,7 @@ class Service:
 
         By part number, not by the count of decisions: a part with no decision (its reading
         rejected or never come) dropped no program, so the one before it stayed in force. With
-        no such gaps this is exactly what ncpost.replay does.
+        no such gaps this is exactly what ncpost.sim.replay does.
         """
         earlier = self.store.final_decision_up_to(part - 1 - self.profile.process.queue)
         since = self.store.dropped_event_since(None if earlier is None else earlier.id, part)

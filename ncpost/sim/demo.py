@@ -30,9 +30,7 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
-from ncpost.capability import Capability, capability
 from ncpost.errors import BadInput
-from ncpost.grinder import SimulatedGrinder, program_part
 from ncpost.process_events import EventKind, ProcessEvent, write_event
 from ncpost.profile import (
     DEFAULT_PROFILE_NAME,
@@ -42,10 +40,12 @@ from ncpost.profile import (
     profile_from_dict,
     profile_relative,
 )
-from ncpost.report import write_report
-from ncpost.series import load_series, write_series
+from ncpost.sim.capability import Capability, capability
+from ncpost.sim.grinder import SimulatedGrinder, program_part
+from ncpost.sim.report import write_report
+from ncpost.sim.series import load_series, write_series
 
-DATA = Path(__file__).resolve().parent / "data"
+DATA = Path(__file__).resolve().parent.parent / "data"
 CYCLE_SECONDS = 0.15  # one simulated grinding cycle at --speed 1
 UNCOMPENSATED_FILE = "uncompensated.csv"  # sidecar in the state folder that `report` draws
 # the profile each control's demo runs: the same process, the program in the control's dialect
@@ -149,8 +149,8 @@ class Demo:
             raise BadInput(f"--control must be one of {', '.join(CONTROL_PROFILES)} "
                            f"(got {control!r})", key="--control")
         self.control = control
-        from ncpost.bench import plant_of
         from ncpost.laws import make_law
+        from ncpost.sim.bench import plant_of
 
         self.series_path = scenario_path(scenario)
         series = load_series(self.series_path)
@@ -329,7 +329,7 @@ class Demo:
     def _result(self, ground: list[float]) -> DemoResult:
         """The summary of the parts as they really are (as the replay counts), the chart of what
         the service saw (a first reading off by a chip stays there unless it was re-measured)."""
-        from ncpost.report import run_from_state
+        from ncpost.sim.report import run_from_state
 
         run = replace(run_from_state(self.folder / "state", self.profile),
                       title=f"ncpost demo: {self.scenario}, law {self.law}, "

@@ -8,9 +8,9 @@ import io
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ncpost.capability import Capability, WearCapability, capability, wear_capability
 from ncpost.errors import BadInput
 from ncpost.fsutil import atomic_write_bytes, atomic_write_text
+from ncpost.sim.capability import Capability, WearCapability, capability, wear_capability
 
 CHART_SIZE_IN = (10.0, 6.0)
 CHART_DPI = 100  # 1000 x 600 pixels
@@ -37,7 +37,7 @@ class Run:
     # (part, kind) of each process event: it happened before that part was ground
     events: tuple[tuple[int, str], ...] = field(default_factory=tuple)
     title: str = "ncpost run chart"
-    # one line per acknowledged alarm: who, when, cause, action (ncpost.store.Alarm)
+    # one line per acknowledged alarm: who, when, cause, action (ncpost.loop.store.Alarm)
     acknowledgements: tuple[str, ...] = field(default_factory=tuple)
 
     def capability(self) -> Capability:
@@ -184,9 +184,9 @@ def write_report(run: Run, output: Path) -> None:
 def run_from_state(state: Path, profile: object | None = None) -> Run:
     """What the service saw: the final decision of every part, alarms, and the uncompensated
     series when one is known (a `uncompensated.csv` beside the store, as the demo writes)."""
+    from ncpost.loop.store import Store
     from ncpost.profile import Profile, load_profile
-    from ncpost.series import load_series
-    from ncpost.store import Store
+    from ncpost.sim.series import load_series
 
     with Store(state, create=False, check=True) as store:
         decisions = store.final_decisions()
