@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 import tomllib
+from dataclasses import dataclass
 from importlib.resources import files
 from pathlib import Path
 from typing import Any, Literal
@@ -35,6 +36,8 @@ def shipped_folder(name: str) -> Path:
 
 PROFILE_DIR = shipped_folder("machine_profiles")
 DEFAULT_PROFILE_NAME = "paper_insert_grinder"
+MAIN_FEATURE = "main"  # the one feature of a profile without [[feature]] tables
+FEATURE_NAME = r"^[A-Za-z0-9_-]{1,32}$"
 
 
 class _Section(BaseModel):
@@ -293,6 +296,45 @@ class Web(_Section):
         return entries
 
 
+class FeatureTable(_Section):
+    """One `[[feature]]` table: a gauged dimension of the part with its own size, law and axis
+    factor. Keys not given take the top-level ones (`[process]`, `[law]`, `[axis]`)."""
+
+    name: str
+    desired: float = Field(gt=0)
+    tolerance: float | None = Field(None, gt=0)
+    axis_per_dimension: float | None = None
+    # a law table of its own, shaped like [law] (its missing keys take [law]'s defaults)
+    law: LawSettings | None = None
+
+    @field_validator("name")
+    @classmethod
+    def _name(cls, name: str) -> str:
+        if not re.fullmatch(FEATURE_NAME, name):
+            raise ValueError("a feature name is letters, digits, '_' or '-', at most 32 "
+                             "characters")
+        return name
+
+    @field_validator("axis_per_dimension")
+    @classmethod
+    def _moves(cls, value: float | None) -> float | None:
+        if value == 0:
+            raise ValueError("axis_per_dimension must not be 0 (X would never move)")
+        return value
+
+
+@dataclass(frozen=True)
+class Feature:
+    """A feature as the loop uses it: every value resolved (a [[feature]] table's own, else
+    the profile's top-level one)."""
+
+    name: str
+    desired: float
+    tolerance: float
+    axis_per_dimension: float
+    law: LawSettings
+
+
 class Profile(_Section):
     process: Process = Field(default_factory=Process)
     law: LawSettings = Field(default_factory=LawSettings)
@@ -303,7 +345,65 @@ class Profile(_Section):
     mqtt: Mqtt = Field(default_factory=Mqtt)
     opcua: Opcua = Field(default_factory=Opcua)
     web: Web = Field(default_factory=Web)
+    # The [[feature]] tables, in the file's order (the first is a record's default feature).
+    feature: tuple[FeatureTable, ...] = Field(default=(), max_length=64)
     _source: str | None = PrivateAttr(None)
+
+    @field_validator("feature", mode="before")
+    @classmethod
+    def _array_of_tables(cls, value: Any) -> Any:
+        if isinstance(value, dict):
+            raise ValueError("write [[feature]] (one table per feature), not [feature]")
+        return value
+
+    @property
+    def features(self) -> tuple[Feature, ...]:
+        """The part's features: the [[feature]] tables, or one `main` from the top level."""
+        if not self.feature:
+            return (Feature(MAIN_FEATURE, self.process.desired, self.process.tolerance,
+                            self.axis.axis_per_dimension, self.law),)
+        return tuple(
+            Feature(t.name, t.desired,
+                    self.process.tolerance if t.tolerance is None else t.tolerance,
+                    (self.axis.axis_per_dimension if t.axis_per_dimension is None
+                     else t.axis_per_dimension),
+                    self.law if t.law is None else t.law)
+            for t in self.feature)
+
+    @property
+    def has_features(self) -> bool:
+        """The profile lists [[feature]] tables (programs then have feature sections)."""
+        return bool(self.feature)
+
+    @property
+    def feature_names(self) -> tuple[str, ...]:
+        return tuple(f.name for f in self.features)
+
+    def feature_named(self, name: str) -> Feature:
+        """The feature called `name`; BadInput naming the profile's features otherwise."""
+        for feature in self.features:
+            if feature.name == name:
+                return feature
+        raise BadInput(f"no feature {name!r} in the profile (features: "
+                       f"{', '.join(self.feature_names)})", source=self._source or "<profile>",
+                       key="feature")
+
+    def for_feature(self, name: str) -> Profile:
+        """This profile as one feature sees it: [process], [law] and [axis] hold the feature's
+        values, and it lists that feature alone (laws, replay and the simulation take it)."""
+        feature = self.feature_named(name)
+        if not self.feature:
+            return self
+        copy = self.model_copy(update={
+            "process": self.process.model_copy(update={"desired": feature.desired,
+                                                       "tolerance": feature.tolerance}),
+            "law": feature.law,
+            "axis": self.axis.model_copy(update={
+                "axis_per_dimension": feature.axis_per_dimension}),
+            "feature": tuple(t for t in self.feature if t.name == name),
+        })
+        copy._source = self._source
+        return copy
 
     @property
     def source(self) -> str | None:
@@ -319,6 +419,20 @@ class Profile(_Section):
             )
         if self.gauge.range_min >= self.gauge.range_max:
             raise ValueError("gauge.range_min: must be below gauge.range_max")
+        seen: set[str] = set()
+        for index, table in enumerate(self.feature, 1):
+            where = f"feature.{table.name}"
+            if table.name in seen:
+                raise ValueError(f"feature[{index}].name: {table.name!r} is the name of an "
+                                 "earlier feature (each feature once)")
+            seen.add(table.name)
+            feature = self.features[index - 1]
+            if feature.law.e_lim >= feature.tolerance:
+                raise ValueError(f"{where}.law.e_lim: {feature.law.e_lim} must be smaller than "
+                                 f"the feature's tolerance ({feature.tolerance})")
+        if self.feature and self.nc.strategy == "work-shift":
+            raise ValueError("nc.strategy: work-shift shifts the whole program: features "
+                             "cannot have offsets of their own (use coordinates)")
         return self
 
     def with_gauge(self, **changes: Any) -> Profile:
@@ -335,8 +449,19 @@ class Profile(_Section):
         return copy
 
 
-def _error_key(loc: tuple[Any, ...]) -> str:
-    return ".".join(str(part) for part in loc) if loc else "profile"
+def _error_key(loc: tuple[Any, ...], data: dict[str, Any]) -> str:
+    """Dotted key of a validation error; a [[feature]] table by its name where it has a good
+    one (`feature.od2.tolerance`), else by its place in the file (`feature[2].name`)."""
+    if not loc:
+        return "profile"
+    parts = [str(part) for part in loc]
+    if loc[0] == "feature" and len(loc) > 1 and isinstance(loc[1], int):
+        tables = data.get("feature")
+        table = tables[loc[1]] if isinstance(tables, list) and loc[1] < len(tables) else None
+        name = table.get("name") if isinstance(table, dict) else None
+        good = isinstance(name, str) and re.fullmatch(FEATURE_NAME, name) and loc[2:] != ("name",)
+        parts[:2] = [f"feature.{name}" if good else f"feature[{loc[1] + 1}]"]
+    return ".".join(parts)
 
 
 def profile_from_dict(data: dict[str, Any], source: str | Path = "<profile>") -> Profile:
@@ -344,29 +469,34 @@ def profile_from_dict(data: dict[str, Any], source: str | Path = "<profile>") ->
         profile = Profile.model_validate(data)
     except ValidationError as exc:
         first = exc.errors()[0]
-        key = _error_key(first["loc"])
+        key = _error_key(first["loc"], data)
         kind = first["type"]
         if kind == "extra_forbidden":
             problem = "unknown key"
         else:
             problem = first["msg"].removeprefix("Value error, ")
-            named = re.match(r"([a-z_]+\.[a-z_]+): (.*)", problem, re.S)
+            named = re.match(r"([a-z_]+(?:\.[A-Za-z0-9_-]+|\[\d+\])(?:\.[a-z_]+)*): (.*)",
+                             problem, re.S)
             if not first["loc"] and named:
                 key, problem = named.groups()
-            if first["loc"][:1] == ("law",):
+            if first["loc"][:1] in (("law",), ("feature",)) and "input" in first \
+                    and kind != "missing":
                 problem += f" (got {first['input']!r})"
         raise BadInput(problem, source=source, key=key) from None
-    _check_law(profile.law, source)
+    _check_law(profile.law, source, "law")
+    for table in profile.feature:
+        if table.law is not None:
+            _check_law(table.law, source, f"feature.{table.name}.law")
     profile._source = str(source)
     return profile
 
 
-def _check_law(law: LawSettings, source: str | Path) -> None:
+def _check_law(law: LawSettings, source: str | Path, where: str) -> None:
     """The law is a registered one and its params are valid for it, before anything runs."""
     try:
         check_law(law.name, law.params)
     except BadInput as exc:
-        key = "law.name" if exc.key == "law" else f"law.params.{exc.key}"
+        key = f"{where}.name" if exc.key == "law" else f"{where}.params.{exc.key}"
         raise BadInput(exc.problem, source=source, key=key) from None
 
 
