@@ -155,6 +155,12 @@ class Gauge(_Section):
     plausible_band: float = Field(0.5, gt=0)
     # trigger = "interval": seconds from one reading to the next STX, the machine's cycle time.
     request_interval: float = Field(0.0, ge=0, validate_default=True)
+    # Several features per part: the feature of each line of a part, in the order the counter
+    # sends them (default: the profile's [[feature]] order), and what one trigger (the
+    # machine's contact, an STX) brings: "every-feature" (a multi-channel counter sends one
+    # line per channel) or "one-feature" (each trigger is the next feature's line).
+    feature_order: tuple[str, ...] | None = Field(None, min_length=1)
+    per_trigger: Literal["every-feature", "one-feature"] = "every-feature"
     # While the port is away or the counter gives no reading: first wait, doubled up to the max.
     backoff_initial: float = Field(0.5, gt=0)
     backoff_max: float = Field(30.0, gt=0)
@@ -379,6 +385,11 @@ class Profile(_Section):
     def feature_names(self) -> tuple[str, ...]:
         return tuple(f.name for f in self.features)
 
+    @property
+    def gauge_order(self) -> tuple[str, ...]:
+        """The features of a part's gauge lines, in the order they come."""
+        return self.gauge.feature_order or self.feature_names
+
     def feature_named(self, name: str) -> Feature:
         """The feature called `name`; BadInput naming the profile's features otherwise."""
         for feature in self.features:
@@ -430,6 +441,17 @@ class Profile(_Section):
             if feature.law.e_lim >= feature.tolerance:
                 raise ValueError(f"{where}.law.e_lim: {feature.law.e_lim} must be smaller than "
                                  f"the feature's tolerance ({feature.tolerance})")
+        order = self.gauge.feature_order
+        if order is not None:
+            names = [t.name for t in self.feature] or [MAIN_FEATURE]
+            unknown = [name for name in order if name not in names]
+            if unknown:
+                raise ValueError(f"gauge.feature_order: {unknown[0]!r} is not a feature of the "
+                                 f"profile ({', '.join(names)})")
+            twice = [name for name in order if order.count(name) > 1]
+            if twice:
+                raise ValueError(f"gauge.feature_order: {twice[0]!r} is listed twice (each "
+                                 "feature's line once per part)")
         if self.feature and self.nc.strategy == "work-shift":
             raise ValueError("nc.strategy: work-shift shifts the whole program: features "
                              "cannot have offsets of their own (use coordinates)")

@@ -67,3 +67,14 @@ class LoopCounter(LoopLine):
                 self.asked += 1
                 if self.shown is not None:
                     self.send(format_line(self.shown))
+
+
+def wait_for_counts(listener, accepted: int = 0, rejected: int = 0, timeout: float = 5.0) -> None:
+    """Until the listener has accepted and rejected at least that many lines."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        stats = listener.stats
+        if stats.get("accepted", 0) >= accepted and stats.get("rejected", 0) >= rejected:
+            return
+        time.sleep(0.01)
+    raise AssertionError(f"timed out: {listener.stats}")

@@ -247,8 +247,8 @@ def test_the_count_survives_a_lost_state_file_and_refuses_a_broken_one(tmp_path:
     counter = PartCounter(inbox)
     assert counter.path == tmp_path / "inbox.gauge-state.json"
     counter.open()
-    assert counter.reserve(new_part=True) == (1, 1)
-    assert counter.reserve(new_part=False) == (2, 2)  # a rejected reading: seq only
+    assert counter.reserve(new_part=True) == (1, 1, 0)
+    assert counter.reserve(new_part=False) == (2, 2, 0)  # a rejected reading: seq only
     counter.close()
     # records still in the inbox outrank a state file that went missing
     inbox.mkdir()

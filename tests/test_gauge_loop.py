@@ -11,7 +11,7 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
-from gauge_loop import LoopLine
+from gauge_loop import LoopLine, wait_for_counts
 
 from ncpost.gauge.listener import Listener
 from ncpost.gauge.records import DC1, STX, format_line
@@ -57,13 +57,7 @@ class Counter:
         self.trigger.touch()
 
     def wait(self, accepted: int = 0, rejected: int = 0) -> None:
-        end = time.monotonic() + 5
-        while time.monotonic() < end:
-            stats = self.listener.stats
-            if stats.get("accepted", 0) >= accepted and stats.get("rejected", 0) >= rejected:
-                return
-            time.sleep(0.01)
-        raise AssertionError(f"timed out: {self.listener.stats}")
+        wait_for_counts(self.listener, accepted, rejected)
 
     def files(self, folder: str = "") -> list[dict[str, Any]]:
         return [json.loads(p.read_text()) for p in sorted((self.inbox / folder).glob("*.json"))]

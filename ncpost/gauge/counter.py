@@ -11,6 +11,7 @@ import fcntl
 import json
 import os
 from pathlib import Path
+from typing import NamedTuple
 
 from ncpost.errors import BadInput
 from ncpost.fsutil import atomic_write_text
@@ -54,21 +55,38 @@ def state_path(inbox: Path, state_dir: Path | None = None) -> Path:
     return inbox.parent / f"{inbox.name}.{STATE_FILE}"
 
 
+class Slot(NamedTuple):
+    """Where a record goes: its part, its sequence number and its line of the part (the index
+    of its feature in `gauge.feature_order`; 0 without features)."""
+
+    part: int
+    seq: int
+    line: int = 0
+
+
 class PartCounter:
     """The next part and sequence numbers, persisted before each record is written.
 
     Reserving first means a crash between the two writes leaves a gap, never a number used twice
     (a part number used twice would be taken for a re-measure). A lock file keeps a second
     listener off the same count.
+
+    With `lines` > 1 (a part has that many features, gauged one line each in a fixed order) the
+    count also keeps which line of the part comes next, so after a restart the next line is
+    still the right feature's.
     """
 
     def __init__(self, inbox: Path, state_dir: Path | None = None, *,
-                 mode: str = "request") -> None:
+                 mode: str = "request", lines: int = 1) -> None:
+        if lines < 1:
+            raise ValueError("a part has at least one line")
         self.inbox = Path(inbox)
         self.mode = mode  # which rejected records used up their part (rejection_uses_part)
         self.path = state_path(self.inbox, state_dir)
+        self.lines = lines
         self.next_part = 1
         self.next_seq = 1
+        self.line = 0  # the next slot's line; > 0: it belongs to part next_part - 1
         # numbers below this are taken (the service's store may know parts this file lost)
         self.floor = 1
         self._lock_fd: int | None = None
@@ -85,7 +103,11 @@ class PartCounter:
         self._lock_fd = fd
         try:
             self._load()
+            loaded = self.next_part
             self._reconcile()
+            # records or the store know later parts than the state file: start a new part
+            if self.floor > self.next_part or self.next_part > loaded:
+                self.line = 0
             self.next_part = max(self.next_part, self.floor)
         except BaseException:
             self.close()
@@ -112,6 +134,12 @@ class PartCounter:
                 raise BadInput(f"{value!r} is not a positive whole number", source=self.path,
                                key=key)
         self.next_part, self.next_seq = part, seq
+        line = data.get("line", 0) if self.lines > 1 else 0
+        if not isinstance(line, int) or isinstance(line, bool) or not 0 <= line < self.lines \
+                or (line and part < 2):
+            raise BadInput(f"{line!r} is not a line of a part of {self.lines} features",
+                           source=self.path, key="line")
+        self.line = line
 
     def _reconcile(self) -> None:
         """Records still in the inbox outrank an older state file (restored from a backup, say)."""
@@ -125,13 +153,24 @@ class PartCounter:
                 if rejection_uses_part(self.mode, match["kind"]):
                     self.next_part = max(self.next_part, _record_part(path) + 1)
 
-    def reserve(self, *, new_part: bool) -> tuple[int, int]:
-        """(part, seq): a new part number if `new_part`, else the next one, left unused."""
-        part, seq = self.next_part, self.next_seq
-        after = {"next_part": part + new_part, "next_seq": seq + 1}
+    def reserve(self, *, new_part: bool) -> Slot:
+        """The next slot: used up if `new_part` (the line stood for its part's feature), else
+        left for the retry (a sequence number only)."""
+        line = self.line
+        part = self.next_part if line == 0 else self.next_part - 1
+        seq = self.next_seq
+        next_line = (line + 1) % self.lines if new_part else line
+        after = {"next_part": self.next_part + (new_part and line == 0), "next_seq": seq + 1}
+        if self.lines > 1:
+            after["line"] = next_line
         atomic_write_text(self.path, json.dumps(after) + "\n")
-        self.next_part, self.next_seq = after["next_part"], after["next_seq"]
-        return part, seq
+        self.next_part, self.next_seq, self.line = after["next_part"], after["next_seq"], next_line
+        return Slot(part, seq, line)
+
+    def end_part(self) -> None:
+        """The part's remaining lines will not come (a multi-channel answer cut short): the
+        next line starts a new part. Persisted with the next reservation."""
+        self.line = 0
 
 
 def _record_part(path: Path) -> int:
@@ -144,4 +183,4 @@ def _record_part(path: Path) -> int:
     return part if isinstance(part, int) and not isinstance(part, bool) else 0
 
 
-__all__ = ["PartCounter", "rejection_uses_part", "state_path", "write_record"]
+__all__ = ["PartCounter", "Slot", "rejection_uses_part", "state_path", "write_record"]

@@ -30,7 +30,7 @@ from ncpost.gauge.protocols import find_protocol
 from ncpost.gauge.records import STX, MeasurementRecord, raw_text
 from ncpost.gauge.serialport import PORT_ERRORS, QUANTUM, check_port, open_serial
 from ncpost.gauge.trigger import POLL, Trigger, make_trigger
-from ncpost.gauge.verdict import judge
+from ncpost.gauge.verdict import Verdict, judge
 from ncpost.profile import Profile, profile_relative
 
 LogFn = Callable[[dict[str, Any]], None]
@@ -59,8 +59,9 @@ class _Answer:
 
 
 class _Remeasure:
-    def __init__(self, part: int) -> None:
+    def __init__(self, part: int, feature: str | None = None) -> None:
         self.part = part
+        self.feature = feature
         self.done = threading.Event()
         self.result: Path | None = None
         self.cancelled = False
@@ -100,7 +101,15 @@ class Listener:
             None if self._gauge.mode == "free"
             else make_trigger(self._gauge, self.trigger_file, self._emit))
         self._pending = False  # request mode: a triggered part not read yet
-        self._counter = PartCounter(self.inbox, state_dir, mode=self._gauge.mode)
+        # Several features: the feature of each line of a part, and how many lines one trigger
+        # (an STX) brings; without features one line, no feature named in the records.
+        self._order: tuple[str, ...] | None = profile.gauge_order if profile.has_features \
+            else None
+        self._answer_lines = len(self._order) if self._order is not None \
+            and self._gauge.per_trigger == "every-feature" else 1
+        self._views = {name: profile.for_feature(name) for name in self._order or ()}
+        self._counter = PartCounter(self.inbox, state_dir, mode=self._gauge.mode,
+                                    lines=len(self._order or ((),)))
         self._log = log
         self._lock = threading.Lock()
         self._requests: deque[_Remeasure] = deque()
@@ -115,6 +124,7 @@ class Listener:
         self._answering = True
         self._stop = threading.Event()
         self._on_display: int | None = None  # free mode: the part the counter still shows
+        self._shown_feature: str | None = None  # one line per trigger: that line's feature
         self._cut: int | None = None  # the part whose line went stale unfinished just before
 
     @property
@@ -148,8 +158,14 @@ class Listener:
         count go back (the service would refuse every such part as already seen)."""
         self._counter.floor = part
 
-    def request_remeasure(self, part: int, timeout: float) -> Path | None:
+    def request_remeasure(self, part: int, timeout: float,
+                          feature: str | None = None) -> Path | None:
         """Ask the counter for another reading of `part` now, by STX (retried as a reading is).
+
+        With features, `feature` is the one to read again (default: the first of
+        `gauge_order`): a multi-channel counter answers the STX with every channel, and only
+        that feature's line is filed; with one feature per trigger the counter shows the last
+        line only, so only that line's feature can be read again.
 
         Returns the new record (same part number) or None: not running, an implausible answer,
         no usable reading within `timeout`. If the STX is out when the time is up, it waits for
@@ -167,7 +183,13 @@ class Listener:
         """
         if part < 1:
             raise ValueError(f"part must be positive, not {part}")
-        request = _Remeasure(part)
+        if self._order is not None:
+            feature = feature or self._order[0]
+            if feature not in self._order:
+                raise ValueError(f"feature {feature!r} is not gauged here ({self._order})")
+        else:
+            feature = None
+        request = _Remeasure(part, feature)
         with self._lock:
             if not self._running:
                 return None
@@ -334,7 +356,10 @@ class Listener:
         while not stop.is_set():
             request = self._next_request()
             if request is not None:
-                self._remeasure(port, stop, request)
+                if self._answer_lines == 1 and self._order is not None:
+                    self._remeasure_shown(port, stop, request)  # one feature on display
+                else:
+                    self._remeasure(port, stop, request)
                 continue
             now = time.monotonic()
             if not self._pending:
@@ -371,8 +396,10 @@ class Listener:
 
     def _remeasure_shown(self, port: serial.SerialBase, stop: threading.Event,
                          request: _Remeasure) -> None:
-        """Free mode: the counter shows the last part it read, so only that part is read again."""
-        if request.part == self._on_display:
+        """Free mode: the counter shows the last part it read, so only that part is read again
+        (with one feature per trigger, only the feature of its last line)."""
+        if request.part == self._on_display and (
+                self._answer_lines > 1 or request.feature == self._shown_feature):
             self._remeasure(port, stop, request)
             return
         self._count("remeasure_stale")
@@ -414,7 +441,11 @@ class Listener:
             if frame is None:
                 continue
             answered = True
-            path, settled = self._handle(frame, part)
+            if self._answer_lines > 1:
+                path, settled = self._handle_answer(port, frame, request)
+            else:
+                path, settled = self._handle(frame, part,
+                                             None if request is None else request.feature)
             if settled:
                 self._bad_delay = self._gauge.backoff_initial
                 if not self._answering:
@@ -444,59 +475,106 @@ class Listener:
 
     # --- readings into files -----------------------------------------------------------------
 
-    def _handle(self, frame: bytes, part: int | None) -> tuple[Path | None, bool]:
-        """Turn one frame into a record file of `part`, or of a new part if None.
+    def _handle_answer(self, port: serial.SerialBase, first: bytes,
+                       request: _Remeasure | None) -> tuple[Path | None, bool]:
+        """A multi-channel counter's answer to one STX: one line per feature, in
+        `gauge_order`. A new part's lines are filed as its features, each settled, or all
+        rejected for the retry if one is spoiled (the retry brings every channel again); a
+        re-measure files its feature's line only."""
+        frames = [first]
+        while len(frames) < self._answer_lines:
+            frame = self._await_frame(port, time.monotonic() + self._gauge.timeout)
+            if frame is None:
+                break
+            frames.append(frame)
+        assert self._order is not None
+        if request is not None:
+            wanted = self._order.index(request.feature)
+            for index, frame in enumerate(frames):
+                if index != wanted:
+                    self._count("unasked")
+                    self._emit("gauge.unasked", raw=raw_text(frame), part=request.part,
+                               feature=self._order[index])
+            if wanted >= len(frames):
+                return None, False
+            return self._handle(frames[wanted], request.part, request.feature)
+        verdicts = [judge(frame, self._protocol, self._views[self._order[index]])
+                    for index, frame in enumerate(frames)]
+        if len(frames) < self._answer_lines or not all(v.final for v in verdicts):
+            for index, frame in enumerate(frames):  # kept aside; asked again, every channel
+                self._handle(frame, None, self._order[index], spoiled=True)
+            return None, False
+        if self._counter.line:  # an answer is a whole part
+            self._counter.end_part()
+        paths = [self._handle(frame, None)[0] for frame in frames]
+        return next((path for path in paths if path is not None), None), True
+
+    def _handle(self, frame: bytes, part: int | None, feature: str | None = None, *,
+                spoiled: bool = False) -> tuple[Path | None, bool]:
+        """Turn one frame into a record file of `part` (and `feature`), or of a new part's next
+        line if None (its feature the one `gauge_order` says is next).
 
         Returns the path if it was accepted (else None) and whether the line is the part's
         reading, usable or not (accepted or implausible), rather than one to ask again.
+        `spoiled`: a line of a multi-channel answer that has a spoiled line, rejected.
         """
         self._delay = self._gauge.backoff_initial  # the port works: back off from scratch
         if part is None:  # a new part's line, even a bad one, takes the display
             self._on_display = None
+            if self._order is not None and feature is None:
+                feature = self._order[self._counter.line]
         when = datetime.now(UTC)
         cut, self._cut = self._cut, None
-        verdict = judge(frame, self._protocol, self._profile)
+        profile = self._profile if feature is None else self._views[feature]
+        verdict = judge(frame, self._protocol, profile)
+        if spoiled and verdict.why is None:
+            verdict = Verdict(verdict.raw, verdict.value, "spoiled: another channel of the "
+                              "same answer was spoiled; asked again", final=False)
         if verdict.why is not None:
             if part is None and cut is not None and verdict.cut_rest:
                 # the rest of the line cut off just before (a counter paused mid-line by a stray
                 # XOFF goes on after our DC1): that line's part, not a new one
                 part = cut
-            numbered = self._reject(part, verdict.value, verdict.raw, verdict.why, when)
+            numbered = self._reject(part, verdict.value, verdict.raw, verdict.why, when,
+                                    feature, use=not spoiled)
             if verdict.kind == "unterminated":
                 self._cut = numbered
             return None, verdict.final
         value, raw = verdict.value, verdict.raw
         assert value is not None
         kept = self._keep(lambda number: MeasurementRecord(
-            number if part is None else part, value, self._unit, self._gauge.name, when, raw),
-            new_part=part is None)
+            number if part is None else part, value, self._unit, self._gauge.name, when, raw,
+            feature=feature), new_part=part is None)
         if kept is None:
             return None, True
         record, seq, path = kept
         if part is None:
-            self._on_display = record.part
+            self._on_display, self._shown_feature = record.part, feature
         self._bad_delay = self._gauge.backoff_initial
         self._count("accepted", *(["remeasured"] if part is not None else []))
         self._emit("gauge.reading", part=record.part, seq=seq, dimension=str(value),
-                   raw=raw, remeasure=part is not None, path=str(path))
+                   raw=raw, remeasure=part is not None, path=str(path),
+                   **({} if feature is None else {"feature": feature}))
         return path, True
 
     def _reject(self, part: int | None, value: Decimal | None, raw: str, why: str,
-                when: datetime) -> int | None:
+                when: datetime, feature: str | None = None, *, use: bool = True) -> int | None:
         """Keep a rejected line aside, numbered as `rejection_uses_part` says: a re-measure's
         answer has its part's number, a new part's line its own or the one the retry will use.
-        Returns that number (None if the record could not be written before a stop)."""
+        Returns that number (None if the record could not be written before a stop).
+        `use`: False for a line that must not use up its part's slot whatever its kind."""
         kind = why.split(":", 1)[0]
-        uses_part = part is None and rejection_uses_part(self._gauge.mode, kind)
+        uses_part = use and part is None and rejection_uses_part(self._gauge.mode, kind)
         kept = self._keep(lambda candidate: MeasurementRecord(
             candidate if part is None else part, value, self._unit, self._gauge.name, when, raw,
-            rejected=why), new_part=uses_part)
+            rejected=why, feature=feature), new_part=uses_part)
         if kept is None:
             return None
         record, seq, path = kept
         self._count("rejected", f"rejected.{kind}")
         self._emit("gauge.rejected", part=record.part, seq=seq, reason=kind, why=why, raw=raw,
-                   part_used=uses_part or part is not None, path=str(path))
+                   part_used=uses_part or part is not None, path=str(path),
+                   **({} if feature is None else {"feature": feature}))
         return record.part
 
     def _keep(self, build: Callable[[int], MeasurementRecord], *,

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import re
+from collections.abc import Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from decimal import ROUND_HALF_UP, Decimal, InvalidOperation
@@ -253,6 +254,9 @@ class MeasurementRecord:
     measured_at: datetime
     raw: str
     rejected: str | None = None
+    # the part's feature this reading is of; None: the profile has no [[feature]] tables, and
+    # the record file says none (as before features)
+    feature: str | None = None
 
     @property
     def rejected_kind(self) -> str | None:
@@ -261,6 +265,7 @@ class MeasurementRecord:
     def to_dict(self) -> dict[str, Any]:
         data: dict[str, Any] = {
             "part": self.part,
+            **({} if self.feature is None else {"feature": self.feature}),
             # a <= 12-digit decimal survives the float's shortest repr exactly
             "dimension": None if self.dimension is None else float(self.dimension),
             "unit": self.unit,
@@ -287,6 +292,7 @@ MAX_PART = 999_999_999  # nine digits: a part a second for 31 years
 MAX_DIMENSION = Decimal(10_000)  # mm (or inch): no part on a grinder is larger
 MAX_NUMBER_CHARS = 40  # a number's text in the JSON (a 5000-digit number is not a reading)
 MAX_TEXT = {"unit": 8, "gauge": 256, "measured_at": 64, "raw": 1024, "rejected": 1024}
+FEATURE_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}")  # as a profile's [[feature]] name
 
 
 class RecordFileError(BadInput):
@@ -383,6 +389,17 @@ def _moment(value: Any) -> datetime:
         raise ValueError(f"'{text}' is not a time that exists in UTC") from None
 
 
+def _feature(value: Any) -> str | None:
+    if value is None:
+        return None  # absent: the profile's first feature
+    if not isinstance(value, str):
+        raise ValueError("must be a string")
+    if not FEATURE_NAME.fullmatch(value):
+        raise ValueError(f"{value[:40]!r} is not a feature name (letters, digits, '_' or '-', "
+                         "at most 32)")
+    return value
+
+
 def _rejected(value: Any) -> str | None:
     if value is None:
         return None
@@ -396,6 +413,7 @@ def _rejected(value: Any) -> str | None:
 # first missing or bad key is the one named.
 _FIELDS: dict[str, tuple[bool, Any]] = {
     "part": (True, _part),
+    "feature": (False, _feature),
     "dimension": (True, _dimension),
     "unit": (True, _unit),
     "gauge": (True, _text("gauge")),
@@ -421,9 +439,14 @@ def _load_json(text: str, source: str | Path) -> Any:
         raise RecordFileError("the key appears twice", source=source, key=exc.key) from None
 
 
-def parse_record(text: str, source: str | Path = "<record>") -> MeasurementRecord:
+def parse_record(text: str, source: str | Path = "<record>",
+                 features: Sequence[str] | None = None) -> MeasurementRecord:
     """Read a record file strictly (the inbox also takes files dropped by hand): every key
-    bounded; RecordFileError naming the file and the key otherwise."""
+    bounded; RecordFileError naming the file and the key otherwise.
+
+    `features`: the profile's feature names. A record without `feature` is then for the first,
+    and a feature not among them is a bad record; without `features` the key is only checked
+    for its form."""
     data = _load_json(text, source)
     if not isinstance(data, dict):
         raise RecordFileError("a record must be a JSON object", source=source)
@@ -442,9 +465,16 @@ def parse_record(text: str, source: str | Path = "<record>") -> MeasurementRecor
         if values["dimension"] is None and values["rejected"] is None:
             raise RecordFileError("must be a number (null only in a rejected reading)",
                                   source=source, key="dimension")
+        feature = values["feature"]
+        if features:
+            if feature is None:
+                feature = features[0]
+            elif feature not in features:
+                raise RecordFileError(f"unknown feature {feature!r} (the profile's features: "
+                                      f"{', '.join(features)})", source=source, key="feature")
     except RecordFileError as exc:
         exc.part = values.get("part")
         raise
     return MeasurementRecord(values["part"], values["dimension"], values["unit"],
                              values["gauge"], values["measured_at"], values["raw"],
-                             values["rejected"])
+                             values["rejected"], feature)
