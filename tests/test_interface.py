@@ -48,7 +48,7 @@ def test_the_commands_table_names_every_command_and_option_and_no_other() -> Non
 
 
 def test_the_law_table_names_the_registered_laws_and_their_parameters() -> None:
-    section = PAGE.read_text().split("## 5. Laws", 1)[1]
+    section = PAGE.read_text().split("## 5. Laws", 1)[1].split("\n## ", 1)[0]
     rows = dict(re.findall(r"^\| `([a-z]+)` \|[^|]*\|([^|\n]*)\|", section, re.M))
     assert list(rows) == list(LAWS)
     for name, cls in LAWS.items():
