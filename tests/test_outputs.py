@@ -72,7 +72,7 @@ def _message(table: dict) -> str:
     ({**SINUMERIK, "type": "x-wear"}, "type", "'x-wear'"),
     ({**FANUC, "edge": 1}, "edge", "(got 1)"),
     ({**FANUC, "file": "PROG.nc"}, "file", "'PROG.nc'"),
-    ({**FANUC, "file": "O12345.nc"}, "file", "'O12345.nc'"),
+    ({**FANUC, "file": "O123456789.nc"}, "file", "'O123456789.nc'"),
     ({**SINUMERIK, "file": "../x.SPF"}, "file", "'../x.SPF'"),
     ({**SINUMERIK, "base": "0.1mm"}, "base", "'0.1mm'"),
     ({**SINUMERIK, "base": "NaN"}, "base", "'NaN'"),

@@ -74,7 +74,7 @@ class OffsetProgramOutput(OutputConfig):
         if self.control == OffsetControl.FANUC and self.edge is not None:
             return "edge", "is for SINUMERIK only (FANUC offsets have no cutting edge)"
         if self.control == OffsetControl.FANUC and not fanuc_program_number(self.file):
-            return "file", "must be O<1-4 digits> with an extension for FANUC (e.g. O9001.nc)"
+            return "file", "must be O<1-8 digits> with an extension for FANUC (e.g. O9001.nc)"
         return None
 
 
@@ -82,6 +82,6 @@ def fanuc_program_number(file: str) -> str | None:
     """`O9001` for `O9001.nc`: the program number line a FANUC file starts with."""
     stem, dot, extension = file.partition(".")
     if (dot and extension and len(stem) >= 2 and stem[0] in "Oo" and stem[1:].isdigit()
-            and len(stem) <= 5 and stem[1:].isascii()):
+            and len(stem) <= 9 and stem[1:].isascii()):
         return "O" + stem[1:]
     return None
