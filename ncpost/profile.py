@@ -4,7 +4,8 @@ from __future__ import annotations
 
 import re
 import tomllib
-from dataclasses import dataclass
+from dataclasses import dataclass, field
+from functools import cached_property
 from importlib.resources import files
 from pathlib import Path
 from typing import Any, Literal
@@ -23,6 +24,7 @@ from pydantic import (
 from ncpost.errors import BadInput
 from ncpost.laws.registry import check_law
 from ncpost.loop.alarms import AlarmKind
+from ncpost.outputs import OutputConfig, OutputKind, ProgramOutput, load_output
 
 
 def shipped_folder(name: str) -> Path:
@@ -312,6 +314,13 @@ class FeatureTable(_Section):
     axis_per_dimension: float | None = None
     # a law table of its own, shaped like [law] (its missing keys take [law]'s defaults)
     law: LawSettings | None = None
+    # what ncpost does with the feature's decisions (ncpost.outputs: kind and its keys);
+    # checked by `load_output` when the profile loads (profile_from_dict)
+    output: dict[str, Any] = Field(default_factory=dict)
+
+    @cached_property
+    def output_config(self) -> OutputConfig:
+        return load_output(self.output, f"feature.{self.name}.output")
 
     @field_validator("name")
     @classmethod
@@ -339,6 +348,7 @@ class Feature:
     tolerance: float
     axis_per_dimension: float
     law: LawSettings
+    output: OutputConfig = field(default_factory=ProgramOutput)
 
 
 class Profile(_Section):
@@ -373,7 +383,7 @@ class Profile(_Section):
                     self.process.tolerance if t.tolerance is None else t.tolerance,
                     (self.axis.axis_per_dimension if t.axis_per_dimension is None
                      else t.axis_per_dimension),
-                    self.law if t.law is None else t.law)
+                    self.law if t.law is None else t.law, t.output_config)
             for t in self.feature)
 
     @property
@@ -437,10 +447,11 @@ class Profile(_Section):
                 raise ValueError(f"feature[{index}].name: {table.name!r} is the name of an "
                                  "earlier feature (each feature once)")
             seen.add(table.name)
-            feature = self.features[index - 1]
-            if feature.law.e_lim >= feature.tolerance:
-                raise ValueError(f"{where}.law.e_lim: {feature.law.e_lim} must be smaller than "
-                                 f"the feature's tolerance ({feature.tolerance})")
+            law = table.law or self.law
+            tolerance = table.tolerance or self.process.tolerance
+            if law.e_lim >= tolerance:
+                raise ValueError(f"{where}.law.e_lim: {law.e_lim} must be smaller than "
+                                 f"the feature's tolerance ({tolerance})")
         order = self.gauge.feature_order
         if order is not None:
             names = [t.name for t in self.feature] or [MAIN_FEATURE]
@@ -452,9 +463,6 @@ class Profile(_Section):
             if twice:
                 raise ValueError(f"gauge.feature_order: {twice[0]!r} is listed twice (each "
                                  "feature's line once per part)")
-        if self.feature and self.nc.strategy == "work-shift":
-            raise ValueError("nc.strategy: work-shift shifts the whole program: features "
-                             "cannot have offsets of their own (use coordinates)")
         return self
 
     def with_gauge(self, **changes: Any) -> Profile:
@@ -509,6 +517,14 @@ def profile_from_dict(data: dict[str, Any], source: str | Path = "<profile>") ->
     for table in profile.feature:
         if table.law is not None:
             _check_law(table.law, source, f"feature.{table.name}.law")
+        try:
+            kind = table.output_config.kind
+        except BadInput as exc:
+            raise BadInput(exc.problem, source=source, key=exc.key) from None
+        if kind == OutputKind.PROGRAM and profile.nc.strategy == "work-shift":
+            raise BadInput("work-shift shifts the whole program: features cannot have "
+                           "offsets of their own (use coordinates)", source=source,
+                           key="nc.strategy")
     profile._source = str(source)
     return profile
 

@@ -105,6 +105,11 @@ BAD = [
     ({"feature": [{"name": "od1", "desired": 1}], "nc": {"strategy": "work-shift"}},
      "key 'nc.strategy': work-shift shifts the whole program: features cannot have offsets "
      "of their own (use coordinates)"),
+    ({"feature": [{"name": "od1", "desired": 1, "output": {"kind": "linuxcnc", "tool": 0}}]},
+     "key 'feature.od1.output.tool': must be a whole number >= 1 (got 0)"),
+    ({"feature": [{"name": "od1", "desired": 1, "output": {"kind": "lathe"}}]},
+     "key 'feature.od1.output.kind': must be one of 'program', 'linuxcnc', 'offset-program' "
+     "(got 'lathe')"),
     ({"feature": {"name": "od1"}},
      "key 'feature': write [[feature]] (one table per feature), not [feature] (got "
      "{'name': 'od1'})"),
@@ -126,3 +131,18 @@ def test_a_bad_feature_in_a_file_is_exit_2_with_one_line(tmp_path: Path) -> None
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr == (f"ncpost: {path}: key 'feature[3].name': a feature name is letters, "
                            "digits, '_' or '-', at most 32 characters (got 'od 3')\n")
+
+
+def test_each_feature_has_its_output_the_program_by_default() -> None:
+    from ncpost.outputs import LinuxCNCOutput, OutputKind, ProgramOutput
+
+    profile = profile_from_dict({"feature": [
+        {"name": "od", "desired": 20.0},
+        {"name": "bore", "desired": 8.0, "output": {"kind": "linuxcnc", "tool": 3}}]})
+    od, bore = profile.features
+    assert od.output == ProgramOutput() and od.output.kind == OutputKind.PROGRAM
+    assert bore.output == LinuxCNCOutput(tool=3)
+    assert Profile().features[0].output == ProgramOutput()
+    # a work shift refuses program outputs only: a tool-offset feature is no program section
+    profile_from_dict({"nc": {"strategy": "work-shift"}, "feature": [
+        {"name": "bore", "desired": 8.0, "output": {"kind": "linuxcnc", "tool": 3}}]})
