@@ -69,7 +69,7 @@ def test_every_program_carries_the_replay_compensation(tmp_path, law, queue, par
     assert [h["part"] for h in hist] == list(range(1, parts + 1))
     assert [h["action"] for h in hist] == [r["action"] for r in rows]
     assert all(h["program"] == "O1234.nc" and len(h["program_sha256"]) == 64 for h in hist)
-    assert {"part", "measured", "action", "compensation_next", "offset_next", "program",
+    assert {"part", "feature", "measured", "action", "compensation_next", "offset_next", "program",
             "program_sha256", "reason"} == set(hist[0])
 
 

@@ -28,7 +28,7 @@ def decision(part: int, com: float, offset: str, *, final: bool = True) -> NewDe
 
 def test_new_store_is_wal_and_versioned(tmp_path):
     with Store(tmp_path) as store:
-        assert store.version == SCHEMA_VERSION == 3
+        assert store.version == SCHEMA_VERSION == 4
         assert store.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         tables = {r[0] for r in store.db.execute("SELECT name FROM sqlite_master "
                                                  "WHERE type='table'")}
@@ -84,10 +84,12 @@ def test_history_has_the_contract_shape(tmp_path):
         rows = store.history()
         latest = store.latest_decision(final=True)
     assert rows == [
-        {"part": 17, "measured": 9.4362, "action": "compensate", "compensation_next": 0.0031,
+        {"part": 17, "feature": "main", "measured": 9.4362, "action": "compensate",
+         "compensation_next": 0.0031,
          "offset_next": 0.00155, "program": "O1234.nc", "program_sha256": "ab" * 32,
          "reason": "Eq. 27"},
-        {"part": 18, "measured": 9.4362, "action": "compensate", "compensation_next": 0,
+        {"part": 18, "feature": "main", "measured": 9.4362, "action": "compensate",
+         "compensation_next": 0,
          "offset_next": 0, "program": None, "program_sha256": None, "reason": "Eq. 27"},
     ]
     assert json.dumps(rows)  # plain JSON types only

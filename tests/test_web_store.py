@@ -12,8 +12,8 @@ from web_helpers import make_state
 
 from ncpost.loop.store import DB_NAME, MIGRATIONS, SCHEMA_VERSION, Store
 
-HISTORY_KEYS = {"part", "measured", "action", "compensation_next", "offset_next", "program",
-                "program_sha256", "reason"}
+HISTORY_KEYS = {"part", "feature", "measured", "action", "compensation_next", "offset_next",
+                "program", "program_sha256", "reason"}
 
 
 def test_a_version_1_state_folder_is_migrated_and_keeps_its_alarms(tmp_path):
@@ -26,7 +26,7 @@ def test_a_version_1_state_folder_is_migrated_and_keeps_its_alarms(tmp_path):
     db.commit()
     db.close()
     with Store(tmp_path) as store:
-        assert store.version == SCHEMA_VERSION == 3
+        assert store.version == SCHEMA_VERSION == 4
         (old,) = store.alarms()
         assert (old.kind, old.part, old.note, old.acked_at) == (
             "fault", 4, "old note", "2026-12-14T10:05:00.000Z")

@@ -23,7 +23,8 @@ from typing import Any
 from ncpost.errors import BadInput
 
 DB_NAME = "ncpost.db"
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
+MAIN = "main"  # the one feature of a profile without [[feature]] tables (and of older states)
 
 # Each entry brings the schema from version i to i+1; never edit a released step, append one.
 MIGRATIONS: tuple[str, ...] = (
@@ -92,6 +93,19 @@ MIGRATIONS: tuple[str, ...] = (
     CREATE INDEX readings_part ON readings(part);
     CREATE INDEX decisions_part ON decisions(part);
     """,
+    # 4: several features per part. Every reading, decision and alarm says its feature (NULL:
+    # a record that could not be read, an alarm of the machine, not of one feature); what an
+    # older state holds was the one feature `main`. A part is decided once per feature.
+    """
+    ALTER TABLE readings ADD COLUMN feature TEXT;
+    ALTER TABLE decisions ADD COLUMN feature TEXT NOT NULL DEFAULT 'main';
+    ALTER TABLE alarms ADD COLUMN feature TEXT;
+    UPDATE readings SET feature = 'main' WHERE status != 'bad';
+    UPDATE alarms SET feature = 'main' WHERE part IS NOT NULL;
+    CREATE UNIQUE INDEX decisions_final ON decisions(feature, part) WHERE seq IS NOT NULL;
+    CREATE INDEX decisions_feature ON decisions(feature, seq);
+    CREATE INDEX readings_feature ON readings(feature, part);
+    """,
 )
 
 
@@ -142,6 +156,7 @@ class Reading:
     gauge: str | None = None
     measured_at: str | None = None
     raw: str | None = None
+    feature: str | None = None  # None: a record that could not be read
 
 
 @dataclass(frozen=True)
@@ -161,6 +176,7 @@ class NewDecision:
     in_force: float
     oot_run: int
     drop_status: DropStatus
+    feature: str = MAIN
 
 
 @dataclass(frozen=True)
@@ -196,6 +212,7 @@ class NewAlarm:
     message: str
     part: int | None = None
     stops: bool = False
+    feature: str | None = None  # None: the machine's alarm, not one feature's
 
 
 @dataclass(frozen=True)
@@ -214,6 +231,7 @@ class Alarm:
     ack_cause: str | None = None
     ack_action: str | None = None
     resumed_by: str | None = None
+    feature: str | None = None
 
     @property
     def open(self) -> bool:
@@ -231,7 +249,7 @@ class Alarm:
             "cleared_at": self.cleared_at, "acked_at": self.acked_at,
             "resumed_at": self.resumed_at, "note": self.note, "acked_by": self.acked_by,
             "ack_cause": self.ack_cause, "ack_action": self.ack_action,
-            "resumed_by": self.resumed_by,
+            "resumed_by": self.resumed_by, "feature": self.feature,
         }
 
     def acknowledgement(self) -> str | None:
@@ -242,6 +260,7 @@ class Alarm:
                 f"action: {self.ack_action}" if self.ack_action else None,
                 f"note: {self.note}" if self.note else None]
         text = (f"alarm {self.id} {self.kind}" + (f" (part {self.part})" if self.part else "")
+                + (f" [{self.feature}]" if self.feature and self.feature != MAIN else "")
                 + f": acknowledged {self.acked_at} by {self.acked_by or 'unknown'}")
         text += "".join(f"; {s}" for s in said if s)
         if self.resumed_at is not None:
@@ -251,10 +270,15 @@ class Alarm:
 
 _DECISION_COLS = (
     "id, part, seq, reading_id, measured, error, applied, compensation_next, offset_next, action,"
-    " reason, law_state, in_force, oot_run, drop_status, program, program_sha256"
+    " reason, law_state, in_force, oot_run, drop_status, program, program_sha256, feature"
 )
 _ALARM_COLS = ("id, kind, part, message, stops, raised_at, cleared_at, acked_at, resumed_at, note,"
-               " acked_by, ack_cause, ack_action, resumed_by")
+               " acked_by, ack_cause, ack_action, resumed_by, feature")
+
+
+def _of(feature: str | None, column: str = "feature") -> tuple[str, tuple[str, ...]]:
+    """An SQL condition (starting with AND) for rows of `feature`; None: of every feature."""
+    return ("", ()) if feature is None else (f" AND {column} = ?", (feature,))
 
 
 def _decision(row: tuple[Any, ...]) -> DecisionRow:
@@ -379,23 +403,24 @@ class Store:
         dim = None if reading.dimension is None else str(reading.dimension)
         row = self.db.execute(
             "INSERT INTO readings(record, sha256, part, dimension, unit, gauge, measured_at, raw,"
-            " status, reason, received_at) VALUES(?,?,?,?,?,?,?,?,?,?,?) ON CONFLICT(sha256)"
-            " DO UPDATE SET status=excluded.status, reason=excluded.reason"
+            " status, reason, received_at, feature) VALUES(?,?,?,?,?,?,?,?,?,?,?,?)"
+            " ON CONFLICT(sha256) DO UPDATE SET status=excluded.status, reason=excluded.reason"
             " WHERE readings.status=? RETURNING id",
             (reading.record, reading.sha256, reading.part, dim, reading.unit, reading.gauge,
              reading.measured_at, reading.raw, reading.status, reading.reason, now(),
-             ReadingStatus.UNCONFIRMED),
+             reading.feature, ReadingStatus.UNCONFIRMED),
         ).fetchone()
         if row is None:
             raise sqlite3.IntegrityError(f"reading {reading.sha256} is stored already")
         return int(row[0])
 
-    def unconfirmed(self, from_part: int) -> list[Reading]:
+    def unconfirmed(self, from_part: int, *, feature: str | None = None) -> list[Reading]:
         """Readings held back as part number jumps, from this part on, in part order."""
+        where, args = _of(feature)
         rows = self.db.execute(
             "SELECT record, sha256, part, dimension, status, reason, unit, gauge, measured_at,"
-            " raw FROM readings WHERE status=? AND part>=? ORDER BY part, id",
-            (ReadingStatus.UNCONFIRMED, from_part)).fetchall()
+            f" raw, feature FROM readings WHERE status=? AND part>=?{where} ORDER BY part, id",
+            (ReadingStatus.UNCONFIRMED, from_part, *args)).fetchall()
         return [Reading(r[0], r[1], r[2], Decimal(r[3]), ReadingStatus(r[4]), *r[5:])
                 for r in rows]
 
@@ -409,23 +434,29 @@ class Store:
         cur = self.db.execute(
             "INSERT INTO decisions(part, seq, reading_id, measured, error, applied,"
             " compensation_next, offset_next, action, reason, law_state, in_force, oot_run,"
-            " drop_status, decided_at) VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
+            " drop_status, decided_at, feature) VALUES(?,?,?,?,?,?,?,?,?,?,?,?,?,?,?,?)",
             (d.part, seq, reading_id, d.measured, d.error, d.applied, d.compensation_next,
              str(d.offset_next), d.action, d.reason, json.dumps(d.law_state, sort_keys=True),
-             d.in_force, d.oot_run, d.drop_status, now()),
+             d.in_force, d.oot_run, d.drop_status, now(), d.feature),
         )
         return int(cur.lastrowid)
 
-    def latest_decision(self, *, final: bool = False) -> DecisionRow | None:
-        where = "WHERE seq IS NOT NULL" if final else ""
-        row = self.db.execute(f"SELECT {_DECISION_COLS} FROM decisions {where} "
-                              "ORDER BY id DESC LIMIT 1").fetchone()
+    def latest_decision(self, *, final: bool = False,
+                        feature: str | None = None) -> DecisionRow | None:
+        """The newest decision (`final`: final decision), of `feature` (None: of any)."""
+        where, args = _of(feature)
+        final_only = " AND seq IS NOT NULL" if final else ""
+        row = self.db.execute(f"SELECT {_DECISION_COLS} FROM decisions WHERE 1{final_only}"
+                              f"{where} ORDER BY id DESC LIMIT 1", args).fetchone()
         return _decision(row) if row else None
 
-    def final_decisions_from(self, decision_id: int) -> list[DecisionRow]:
+    def final_decisions_from(self, decision_id: int, *,
+                             feature: str | None = None) -> list[DecisionRow]:
         """The final decisions with this id or a newer one, oldest first."""
+        where, args = _of(feature)
         rows = self.db.execute(f"SELECT {_DECISION_COLS} FROM decisions WHERE seq IS NOT NULL "
-                               "AND id >= ? ORDER BY id", (decision_id,)).fetchall()
+                               f"AND id >= ?{where} ORDER BY id",
+                               (decision_id, *args)).fetchall()
         return [_decision(r) for r in rows]
 
     def latest_dropped(self) -> DecisionRow | None:
@@ -437,41 +468,55 @@ class Store:
     def latest_decision_id(self) -> int:
         return int(self.db.execute("SELECT COALESCE(MAX(id), 0) FROM decisions").fetchone()[0])
 
-    def final_decisions(self) -> list[DecisionRow]:
-        """One per decided part, in order: what the part measured and was ground with."""
-        rows = self.db.execute(f"SELECT {_DECISION_COLS} FROM decisions WHERE seq IS NOT NULL "
-                               "ORDER BY seq").fetchall()
+    def final_decisions(self, *, feature: str | None = None) -> list[DecisionRow]:
+        """One per decided part (and feature), in order: what the part measured and was ground
+        with; of `feature` only, if given."""
+        where, args = _of(feature)
+        rows = self.db.execute(f"SELECT {_DECISION_COLS} FROM decisions WHERE seq IS NOT NULL"
+                               f"{where} ORDER BY seq", args).fetchall()
         return [_decision(r) for r in rows]
 
-    def remeasured(self) -> list[tuple[int, float]]:
+    def decided_features(self) -> list[str]:
+        """The features with a decision, in the order of their first one."""
+        rows = self.db.execute("SELECT feature FROM decisions GROUP BY feature ORDER BY MIN(id)")
+        return [row[0] for row in rows]
+
+    def remeasured(self, *, feature: str | None = None) -> list[tuple[int, float]]:
         """(part, first reading) of every part the law asked to measure again, in order."""
+        where, args = _of(feature)
         rows = self.db.execute("SELECT part, measured FROM decisions WHERE seq IS NULL AND "
-                               "action = 'remeasure' ORDER BY id").fetchall()
+                               f"action = 'remeasure'{where} ORDER BY id", args).fetchall()
         return [(int(part), float(measured)) for part, measured in rows]
 
-    def final_decision_up_to(self, part: int) -> DecisionRow | None:
+    def final_decision_up_to(self, part: int, *,
+                             feature: str | None = None) -> DecisionRow | None:
         """The newest final decision on a part no later than `part`.
 
         Final decisions come in part order, so walking the seq index backwards finds it within
         a few rows (the queue, and parts without a decision).
         """
+        where, args = _of(feature)
         row = self.db.execute(f"SELECT {_DECISION_COLS} FROM decisions WHERE seq IS NOT NULL "
-                              "AND part <= ? ORDER BY seq DESC LIMIT 1", (part,)).fetchone()
+                              f"AND part <= ?{where} ORDER BY seq DESC LIMIT 1",
+                              (part, *args)).fetchone()
         return _decision(row) if row else None
 
-    def reading_reasons(self, first: int, last: int) -> dict[int, str]:
+    def reading_reasons(self, first: int, last: int, *,
+                        feature: str | None = None) -> dict[int, str]:
         """What became of the readings of parts `first`..`last`: "<status>: <reason>" of each
         part's newest stored reading; parts with none are left out."""
+        where, args = _of(feature)
         rows = self.db.execute("SELECT part, status, reason FROM readings WHERE part BETWEEN ? "
-                               "AND ? ORDER BY id", (first, last)).fetchall()
+                               f"AND ?{where} ORDER BY id", (first, last, *args)).fetchall()
         return {part: f"{status}: {reason}" if reason else status for part, status, reason in rows}
 
-    def last_part(self) -> int | None:
+    def last_part(self, *, feature: str | None = None) -> int | None:
         """The highest part any stored reading has, whatever became of it; neither a bad
         record's part (one that was not a record, dropped by hand) nor a jump not confirmed counts
         (else one bad part number would move the gauge's count)."""
-        row = self.db.execute("SELECT MAX(part) FROM readings WHERE status NOT IN (?, ?)",
-                              (ReadingStatus.BAD, ReadingStatus.UNCONFIRMED)).fetchone()
+        where, args = _of(feature)
+        row = self.db.execute(f"SELECT MAX(part) FROM readings WHERE status NOT IN (?, ?){where}",
+                              (ReadingStatus.BAD, ReadingStatus.UNCONFIRMED, *args)).fetchone()
         return row[0] if row else None
 
     def unnumbered_bad_since(self, reading_id: int) -> int:
@@ -479,10 +524,11 @@ class Store:
         return int(self.db.execute("SELECT COUNT(*) FROM readings WHERE id > ? AND "
                                    "status = 'bad' AND part IS NULL", (reading_id,)).fetchone()[0])
 
-    def decided(self, part: int) -> bool:
-        """A final decision exists for this part."""
-        return self.db.execute("SELECT 1 FROM decisions WHERE part=? AND seq IS NOT NULL",
-                               (part,)).fetchone() is not None
+    def decided(self, part: int, *, feature: str | None = None) -> bool:
+        """A final decision exists for this part (of `feature`; None: of any feature)."""
+        where, args = _of(feature)
+        return self.db.execute(f"SELECT 1 FROM decisions WHERE part=? AND seq IS NOT NULL{where}",
+                               (part, *args)).fetchone() is not None
 
     def first_reading(self, decision: DecisionRow) -> Decimal:
         row = self.db.execute("SELECT dimension FROM readings WHERE id=?",
@@ -514,20 +560,21 @@ class Store:
         """(id, drop_status, history object) of the decisions after `after_id`, oldest first:
         what the plant outputs publish, from a cursor."""
         rows = self.db.execute(
-            "SELECT id, drop_status, part, measured, action, compensation_next, offset_next,"
-            " program, program_sha256, reason FROM decisions WHERE id > ? ORDER BY id LIMIT ?",
-            (after_id, limit)).fetchall()
+            "SELECT id, drop_status, part, feature, measured, action, compensation_next,"
+            " offset_next, program, program_sha256, reason FROM decisions WHERE id > ?"
+            " ORDER BY id LIMIT ?", (after_id, limit)).fetchall()
         return [
             (row_id, drop,
-             {"part": part, "measured": measured, "action": action,
+             {"part": part, "feature": feature, "measured": measured, "action": action,
               "compensation_next": _number(com), "offset_next": _number(Decimal(offset)),
               "program": program, "program_sha256": sha, "reason": reason})
-            for row_id, drop, part, measured, action, com, offset, program, sha, reason in rows
+            for row_id, drop, part, feature, measured, action, com, offset, program, sha, reason
+            in rows
         ]
 
     def readings(self) -> list[dict[str, Any]]:
-        cur = self.db.execute("SELECT record, part, dimension, status, reason FROM readings "
-                              "ORDER BY id")
+        cur = self.db.execute("SELECT record, part, feature, dimension, status, reason FROM "
+                              "readings ORDER BY id")
         names = [c[0] for c in cur.description]
         return [dict(zip(names, row, strict=True)) for row in cur.fetchall()]
 
@@ -556,10 +603,13 @@ class Store:
         names = [c[0] for c in cur.description]
         return [dict(zip(names, row, strict=True)) for row in cur.fetchall()]
 
-    def latest_event(self) -> dict[str, Any] | None:
-        """The newest event with the law state after it (`law_state` parsed)."""
+    def latest_event(self, *, feature: str | None = None) -> dict[str, Any] | None:
+        """The newest event with the law state after it (`law_state` parsed); of `feature`
+        (or of every feature: no feature named), if given."""
+        where = "" if feature is None else " WHERE feature = ? OR feature IS NULL"
         row = self.db.execute("SELECT id, part, after_decision, compensation_next, law_state,"
-                              " program FROM events ORDER BY id DESC LIMIT 1").fetchone()
+                              f" program FROM events{where} ORDER BY id DESC LIMIT 1",
+                              () if feature is None else (feature,)).fetchone()
         if row is None:
             return None
         keys = ("id", "part", "after_decision", "compensation_next", "law_state", "program")
@@ -567,21 +617,25 @@ class Store:
         found["law_state"] = json.loads(found["law_state"])
         return found
 
-    def dropped_event_since(self, decision_id: int | None, part: int) -> float | None:
+    def dropped_event_since(self, decision_id: int | None, part: int, *,
+                            feature: str | None = None) -> float | None:
         """The compensation of the newest program dropped for an event after decision
-        `decision_id` (None: before any) and before part `part` was ground, if any."""
+        `decision_id` (None: before any) and before part `part` was ground, if any (of
+        `feature`, or of every feature, if given)."""
+        where = "" if feature is None else " AND (feature = ? OR feature IS NULL)"
         row = self.db.execute(
             "SELECT compensation_next FROM events WHERE program IS NOT NULL AND part<=? AND "
-            "COALESCE(after_decision, 0)>=? ORDER BY id DESC LIMIT 1",
-            (part, decision_id or 0)).fetchone()
+            f"COALESCE(after_decision, 0)>=?{where} ORDER BY id DESC LIMIT 1",
+            (part, decision_id or 0, *(() if feature is None else (feature,)))).fetchone()
         return None if row is None else float(row[0])
 
     # --- alarms ---------------------------------------------------------------------------
     def add_alarm(self, alarm: NewAlarm) -> int:
         """Inside a transaction."""
         cur = self.db.execute(
-            "INSERT INTO alarms(kind, part, message, stops, raised_at) VALUES(?,?,?,?,?)",
-            (alarm.kind, alarm.part, alarm.message, int(alarm.stops), now()))
+            "INSERT INTO alarms(kind, part, message, stops, raised_at, feature)"
+            " VALUES(?,?,?,?,?,?)",
+            (alarm.kind, alarm.part, alarm.message, int(alarm.stops), now(), alarm.feature))
         return int(cur.lastrowid)
 
     def alarms(self, *, open_only: bool = False) -> list[Alarm]:
@@ -589,11 +643,12 @@ class Store:
         found = [_alarm(r) for r in rows]
         return [a for a in found if a.open] if open_only else found
 
-    def uncleared(self, kind: str) -> Alarm | None:
-        """The alarm of this kind whose condition still stands, if any."""
+    def uncleared(self, kind: str, *, feature: str | None = None) -> Alarm | None:
+        """The alarm of this kind (of `feature`, if given) whose condition still stands."""
+        where, args = _of(feature)
         row = self.db.execute(f"SELECT {_ALARM_COLS} FROM alarms WHERE kind=? AND cleared_at "
-                              "IS NULL AND acked_at IS NULL ORDER BY id DESC LIMIT 1",
-                              (kind,)).fetchone()
+                              f"IS NULL AND acked_at IS NULL{where} ORDER BY id DESC LIMIT 1",
+                              (kind, *args)).fetchone()
         return _alarm(row) if row else None
 
     def clear(self, kind: str) -> list[int]:
@@ -604,8 +659,11 @@ class Store:
                         (now(), kind))
         return ids
 
-    def holding(self) -> list[Alarm]:
-        return [a for a in self.alarms(open_only=True) if a.holding]
+    def holding(self, *, feature: str | None = None) -> list[Alarm]:
+        """The alarms that hold compensation; of `feature`: its own and the machine's (an
+        alarm of no feature holds every feature), never another feature's."""
+        return [a for a in self.alarms(open_only=True) if a.holding
+                and (feature is None or a.feature in (None, feature))]
 
     def ack(self, ids: list[int] | None, note: str | None = None, *, by: str | None = None,
             cause: str | None = None, action: str | None = None) -> list[Alarm]:
