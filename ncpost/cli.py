@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import signal
 import sys
 import threading
@@ -89,49 +90,121 @@ def replay(
 @app.command()
 def rewrite(
     program: Annotated[Path, typer.Argument(help="the master NC program")],
-    offset: Annotated[str, typer.Option(help="physical X movement in mm (diameter-mode X words move by twice this)")],  # noqa: E501
+    offset: Annotated[list[str], typer.Option(help="physical X movement in mm (diameter-mode X words move by twice this); with [[feature]] tables NAME=X, once per feature")],  # noqa: E501
     profile: ProfileOpt = None,
     output: Annotated[Path | None, typer.Option("--output", "-o", help="write here (atomically); default stdout")] = None,  # noqa: E501, UP045
     header_part: Annotated[int | None, typer.Option("--header-part", help="add the NCPOST header comment for this part number")] = None,  # noqa: E501, UP045
-    com: Annotated[str | None, typer.Option(help="COM= of the header (default: offset / axis.axis_per_dimension)")] = None,  # noqa: E501, UP045
-    law: Annotated[str | None, typer.Option(help="LAW= of the header (default: the profile's law)")] = None,  # noqa: E501, UP045
+    com: Annotated[list[str] | None, typer.Option(help="COM= of the header (default: offset / axis_per_dimension); with features NAME=C")] = None,  # noqa: E501, UP045
+    law: Annotated[list[str] | None, typer.Option(help="LAW= of the header (default: the profile's law); with features NAME=L")] = None,  # noqa: E501, UP045
     max_offset: Annotated[str | None, typer.Option("--max-offset", help="largest |offset| in mm (default: law.com_limit x |axis.axis_per_dimension|)")] = None,  # noqa: E501, UP045
 ) -> None:
     """Shift the X axis of one NC program by OFFSET mm (rounded to the profile's resolution).
 
-    An |offset| beyond the limit is refused (exit 2); one that rounds to 0 writes the program
-    unchanged, with a note on stderr (exit 0)."""
-    from decimal import DivisionByZero, Inexact, localcontext
-
-    from ncpost.gcode import header_comment, rewrite_file
+    With [[feature]] tables in the profile, give one --offset NAME=X per feature: the X words of
+    each feature's section move by its own offset, the others stay. An |offset| beyond the
+    limit is refused (exit 2); one that rounds to 0 writes the program unchanged, with a note on
+    stderr (exit 0)."""
+    from ncpost.gcode import header_comment, rewrite_feature_file, rewrite_file
     from ncpost.profile import load_profile
 
     prof = load_profile(profile)
-    raw = decimal_option(offset, "--offset")
     limit = None if max_offset is None else decimal_option(max_offset, "--max-offset")
+    if prof.has_features:
+        offsets, headers = feature_offsets(prof, offset, limit, header_part, com or [],
+                                           law or [])
+        rewrite_feature_file(program, offsets, prof, output, headers=headers)
+        return
+    raw = decimal_option(single(offset, "--offset"), "--offset")
     rounded, note = checked_offset(raw, prof, limit)
     if note:
         print(f"ncpost: note: {note}", file=sys.stderr)
     header = None
     if header_part is not None:
-        if com is None:
-            with localcontext() as ctx:
-                ctx.traps[Inexact] = True
-                try:
-                    com_value = rounded / Decimal(repr(prof.axis.axis_per_dimension))
-                except (Inexact, DivisionByZero):
-                    raise BadInput("give --com: offset / axis_per_dimension is not an exact "
-                                   "decimal", key="--com") from None
-        else:
-            try:
-                com_value = Decimal(com.strip())
-            except InvalidOperation:
-                raise BadInput(f"--com '{com}' is not a number", key="--com") from None
-            if not com_value.is_finite():
-                raise BadInput(f"--com '{com}' is not a finite number", key="--com")
-        header = header_comment(prof.nc.dialect, header_part, com_value.normalize(), rounded,
-                                law or prof.law.name)
+        com_text, law_name = single(com or [None], "--com"), single(law or [None], "--law")
+        header = header_comment(prof.nc.dialect, header_part,
+                                header_com(rounded, prof.axis.axis_per_dimension, com_text),
+                                rounded, law_name or prof.law.name)
     rewrite_file(program, rounded, prof, output, header=header)
+
+
+def single(values: list[str | None], option: str) -> str | None:
+    """The one value of an option that a profile without features takes once."""
+    if len(values) != 1:
+        raise BadInput(f"{option} is given {len(values)} times; without [[feature]] tables in "
+                       "the profile it takes one value", key=option)
+    value = values[0]
+    if value is not None and re.fullmatch(r"[A-Za-z0-9_-]{1,32}=.*", value.strip()):
+        raise BadInput(f"{option} {value!r}: NAME=VALUE is for a profile with [[feature]] "
+                       "tables; this one has none (give the value alone)", key=option)
+    return value
+
+
+def named_values(items: list[str], option: str, names: tuple[str, ...]) -> dict[str, str]:
+    """`NAME=VALUE` items of a repeated option, each a feature of `names`, each once."""
+    found: dict[str, str] = {}
+    for item in items:
+        name, sep, value = item.strip().partition("=")
+        if not sep or not name:
+            raise BadInput(f"{option} {item!r}: the profile has features ({', '.join(names)}): "
+                           f"give {option} NAME=VALUE for each", key=option)
+        if name not in names:
+            raise BadInput(f"{option} {item!r}: no feature {name!r} with a program section "
+                           f"(features: {', '.join(names)})", key=option)
+        if name in found:
+            raise BadInput(f"{option} {item!r}: feature {name} is given twice", key=option)
+        found[name] = value.strip()
+    return found
+
+
+def feature_offsets(prof: Profile, offset: list[str], limit: Decimal | None,
+                    header_part: int | None, com: list[str], law: list[str]
+                    ) -> tuple[dict[str, Decimal], list[str]]:
+    """Each program feature's rounded offset (all required) and, with `header_part`, the
+    header lines: one per feature, `NCPOST PART=.. COM=.. OFFSET=.. LAW=.. FEATURE=..`."""
+    from ncpost.gcode import header_comment
+    from ncpost.outputs import OutputKind
+
+    features = [f for f in prof.features if f.output.kind == OutputKind.PROGRAM]
+    names = tuple(f.name for f in features)
+    given = named_values(offset, "--offset", names)
+    missing = [name for name in names if name not in given]
+    if missing:
+        raise BadInput(f"no offset for feature {missing[0]}: give --offset NAME=X for every "
+                       f"feature ({', '.join(names)})", key="--offset")
+    coms, laws = named_values(com, "--com", names), named_values(law, "--law", names)
+    offsets: dict[str, Decimal] = {}
+    headers: list[str] = []
+    for feature in features:
+        option = f"--offset {feature.name}"
+        raw = decimal_option(given[feature.name], option)
+        rounded, note = checked_offset(raw, prof.for_feature(feature.name), limit,
+                                       feature=feature.name)
+        if note:
+            print(f"ncpost: note: {note}", file=sys.stderr)
+        offsets[feature.name] = rounded
+        if header_part is not None:
+            headers.append(header_comment(
+                prof.nc.dialect, header_part,
+                header_com(rounded, feature.axis_per_dimension, coms.get(feature.name),
+                           f"--com {feature.name}"),
+                rounded, laws.get(feature.name) or feature.law.name, feature.name))
+    return offsets, headers
+
+
+def header_com(rounded: Decimal, axis_per_dimension: float, text: str | None,
+               option: str = "--com") -> Decimal:
+    """COM= of a header: the option's value, else offset / axis_per_dimension (exact)."""
+    from decimal import DivisionByZero, Inexact, localcontext
+
+    if text is None:
+        with localcontext() as ctx:
+            ctx.traps[Inexact] = True
+            try:
+                return (rounded / Decimal(repr(axis_per_dimension))).normalize()
+            except (Inexact, DivisionByZero):
+                raise BadInput(f"give {option}: offset / axis_per_dimension is not an exact "
+                               "decimal", key=option) from None
+    return decimal_option(text, option).normalize()
 
 
 def decimal_option(text: str, option: str) -> Decimal:
@@ -144,35 +217,40 @@ def decimal_option(text: str, option: str) -> Decimal:
     return value
 
 
-def offset_limit(profile: Profile, max_offset: Decimal | None = None) -> tuple[Decimal, str]:
+def offset_limit(profile: Profile, max_offset: Decimal | None = None,
+                 feature: str | None = None) -> tuple[Decimal, str]:
     """The largest |offset| `rewrite` writes, and where it comes from: --max-offset, else the
-    X movement of the largest compensation the service would ever apply (law.com_limit)."""
+    X movement of the largest compensation the service would ever apply (law.com_limit; a
+    feature's own, for `feature`)."""
     if max_offset is not None:
         if max_offset < 0:
             raise BadInput(f"--max-offset {max_offset} must be >= 0", key="--max-offset")
         return max_offset, "--max-offset"
     com_limit = Decimal(repr(profile.law.com_limit))
     factor = abs(Decimal(repr(profile.axis.axis_per_dimension)))
-    return (com_limit * factor).normalize(), (
-        f"law.com_limit {com_limit} x |axis.axis_per_dimension| {factor}")
+    keys = ("law.com_limit", "axis.axis_per_dimension") if feature is None else (
+        f"feature.{feature}.law.com_limit", f"feature.{feature}.axis_per_dimension")
+    return (com_limit * factor).normalize(), f"{keys[0]} {com_limit} x |{keys[1]}| {factor}"
 
 
-def checked_offset(raw: Decimal, profile: Profile, max_offset: Decimal | None = None
-                   ) -> tuple[Decimal, str | None]:
+def checked_offset(raw: Decimal, profile: Profile, max_offset: Decimal | None = None,
+                   feature: str | None = None) -> tuple[Decimal, str | None]:
     """The offset rounded to the profile's resolution, refused (BadInput) beyond the limit;
-    with a note when a non-zero offset rounds to 0 (the program is then the master)."""
+    with a note when a non-zero offset rounds to 0 (the program is then the master).
+    `feature`: the offset is that feature's (`profile` as the feature sees it)."""
     from ncpost.gcode import round_offset
 
-    limit, origin = offset_limit(profile, max_offset)
+    limit, origin = offset_limit(profile, max_offset, feature)
+    option = "--offset" if feature is None else f"--offset {feature}"
     resolution = Decimal(repr(profile.axis.resolution))
     where = f" in {profile.source}" if profile.source and max_offset is None else ""
     # far beyond the limit: refused before rounding, which could overflow on 1e999999
     rounded = round_offset(raw, profile) if abs(raw) <= limit + resolution else None
     if rounded is None or abs(rounded) > limit:
         raise BadInput(f"{raw} mm is beyond the limit of {limit} mm ({origin}{where}); "
-                       "give --max-offset to allow more", key="--offset")
+                       "give --max-offset to allow more", key=option)
     if rounded == 0 and raw != 0:
-        return rounded, (f"--offset {raw} rounds to 0 at axis.resolution {resolution} mm: "
+        return rounded, (f"{option} {raw} rounds to 0 at axis.resolution {resolution} mm: "
                          "the program is written with its X values unchanged")
     return rounded, None
 

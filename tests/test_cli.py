@@ -27,6 +27,7 @@ from ncpost.terminal import printable
 from tests.conftest import ROOT, run_ncpost
 
 SHIPPED = sorted(p.stem for p in PROFILE_DIR.glob("*.toml"))
+SINGLE = [name for name in SHIPPED if not load_profile(name).has_features]
 FANUC = ROOT / "sample_programs" / "insert_35deg_fanuc.nc"
 
 
@@ -124,7 +125,7 @@ def test_max_offset_replaces_the_profile_limit(raw: Decimal, cap: Decimal) -> No
         assert checked_offset(raw, profile, cap)[0] == rounded
 
 
-@pytest.mark.parametrize("profile", SHIPPED)
+@pytest.mark.parametrize("profile", SINGLE)  # with features: tests/test_rewrite_features.py
 @pytest.mark.parametrize("offset", ["4", "1000", "1e9", "-0.0252", "1e999999"])
 def test_rewrite_refuses_an_offset_beyond_the_limit(profile: str, offset: str, tmp_path: Path,
                                                     capsys) -> None:

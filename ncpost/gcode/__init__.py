@@ -23,6 +23,7 @@ from ncpost.errors import BadInput
 from ncpost.fsutil import atomic_write_chunks
 from ncpost.gcode.base import dialect_names, handler_class, load_dialect
 from ncpost.gcode.engine import BOM, Rewriter, rewrite_pieces, split_eol
+from ncpost.gcode.sections import FEATURE_NAME
 
 if TYPE_CHECKING:
     from ncpost.profile import Profile
@@ -32,6 +33,7 @@ __all__ = [
     "header_comment",
     "measure_shift",
     "program_filename",
+    "rewrite_feature_file",
     "rewrite_feature_lines",
     "rewrite_file",
     "rewrite_lines",
@@ -124,23 +126,48 @@ def rewrite_file(
     _check_header(header)
     offset = _decimal(offset, "offset")
     master = Path(master)
-    try:
-        handle = open(master, encoding=ENCODING, errors=ERRORS, newline="")  # noqa: SIM115
-    except OSError as exc:
-        raise BadInput(f"cannot read NC program: {exc.strerror or exc}", source=master) from None
-    with handle:
+    with _open_master(master) as handle:
         chunks = (
             piece.encode(ENCODING, ERRORS)
             for piece in rewrite_pieces(handle, offset, profile, source=str(master),
                                         header=header)
         )
-        if output is None:
-            _to_stdout(chunks)
-            return
-        try:
-            atomic_write_chunks(output, chunks)
-        except OSError as exc:
-            raise BadInput(f"cannot write: {exc.strerror or exc}", source=output) from None
+        _write(chunks, output)
+
+
+def rewrite_feature_file(
+    master: Path,
+    offsets: Mapping[str, Decimal],
+    profile: Profile,
+    output: Path | None,
+    *,
+    headers: Sequence[str] = (),
+) -> None:
+    """`rewrite_file` for a master with feature sections: each section's X words shift by
+    its feature's offset (`rewrite_feature_lines`), atomically or to stdout."""
+    master = Path(master)
+    with _open_master(master) as handle:
+        chunks = (line.encode(ENCODING, ERRORS)
+                  for line in rewrite_feature_lines(handle, offsets, profile, source=str(master),
+                                                    headers=headers))
+        _write(chunks, output)
+
+
+def _open_master(master: Path) -> io.TextIOWrapper:
+    try:
+        return open(master, encoding=ENCODING, errors=ERRORS, newline="")  # noqa: SIM115
+    except OSError as exc:
+        raise BadInput(f"cannot read NC program: {exc.strerror or exc}", source=master) from None
+
+
+def _write(chunks: Iterable[bytes], output: Path | None) -> None:
+    if output is None:
+        _to_stdout(chunks)
+        return
+    try:
+        atomic_write_chunks(output, chunks)
+    except OSError as exc:
+        raise BadInput(f"cannot write: {exc.strerror or exc}", source=output) from None
 
 
 def _to_stdout(chunks: Iterable[bytes]) -> None:
@@ -155,17 +182,22 @@ def _to_stdout(chunks: Iterable[bytes]) -> None:
         sys.stdout.buffer.flush()
 
 
-def header_comment(dialect: str, part: int, com: Decimal, offset: Decimal, law: str) -> str:
-    """`NCPOST PART=.. COM=.. OFFSET=.. LAW=..` in the dialect's comment syntax, no line ending."""
+def header_comment(dialect: str, part: int, com: Decimal, offset: Decimal, law: str,
+                   feature: str | None = None) -> str:
+    """`NCPOST PART=.. COM=.. OFFSET=.. LAW=..` in the dialect's comment syntax, no line ending;
+    with `feature`, ` FEATURE=<name>` after it (one such line per feature of a program)."""
     handler = handler_class(dialect)
     if isinstance(part, bool) or not isinstance(part, int) or part < 1:
         raise BadInput(f"part {part!r} is not a positive whole number", key="part")
     if not _LAW_NAME.fullmatch(law or ""):
         raise BadInput(f"law name {law!r} cannot go into an NC comment", key="law")
+    if feature is not None and not FEATURE_NAME.fullmatch(feature):
+        raise BadInput(f"feature name {feature!r} cannot go into an NC comment", key="feature")
     com_text = format(_decimal(com, "com"), "f")
     offset_text = format(_decimal(offset, "offset"), "f")
+    named = "" if feature is None else f" FEATURE={feature}"
     return handler.comment(
-        f"NCPOST PART={part} COM={com_text} OFFSET={offset_text} LAW={law}"
+        f"NCPOST PART={part} COM={com_text} OFFSET={offset_text} LAW={law}{named}"
     )
 
 
