@@ -63,6 +63,7 @@ def replay(
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as JSON")] = False,
     events: Annotated[bool, typer.Option(
         help="tell the law the series' process events (its `event` column)")] = True,
+    feature: Annotated[str | None, typer.Option(help="the profile's feature to replay (default: its first); a series with a feature column: that feature's rows")] = None,  # noqa: E501
 ) -> None:
     """Closed-loop replay of a law on an uncompensated series."""
     from ncpost.fsutil import atomic_write_text
@@ -71,9 +72,11 @@ def replay(
     from ncpost.sim.replay import replay as run_replay
     from ncpost.sim.series import load_series
 
-    prof = load_profile(profile)
+    whole = load_profile(profile)
+    name = feature or whole.features[0].name
+    prof = whole.for_feature(name)  # the feature's desired, tolerance, law and axis factor
     the_law = make_law(prof, law, parse_params(param))
-    data = load_series(series)
+    data = load_series(series, name)
     if queue is not None and queue < 0:
         raise BadInput("--queue must be >= 0", key="--queue")
     q = prof.process.queue if queue is None else queue
@@ -755,12 +758,16 @@ def report(
 ) -> None:
     """Run chart and capability summary of what the service saw."""
     from ncpost.profile import load_profile
-    from ncpost.sim.report import run_from_state, summary_rows, write_report
+    from ncpost.sim.report import capability_line, runs_from_state, summary_rows, write_report
 
-    run = run_from_state(state, load_profile(profile) if profile else None)
-    write_report(run, output)
-    for name, value in summary_rows(run.capability(), run.wear()):
-        typer.echo(f"{name}: {value}")
+    runs = runs_from_state(state, load_profile(profile) if profile else None)
+    write_report(runs, output)
+    if len(runs) == 1:
+        for name, value in summary_rows(runs[0].capability(), runs[0].wear()):
+            typer.echo(f"{name}: {value}")
+    else:  # one capability row per feature
+        for run in runs:
+            typer.echo(printable(capability_line(run)))
     typer.echo(f"report: {printable(str(output))}")
 
 

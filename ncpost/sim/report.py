@@ -5,8 +5,10 @@ from __future__ import annotations
 import base64
 import html
 import io
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from ncpost.errors import BadInput
 from ncpost.fsutil import atomic_write_bytes, atomic_write_text
@@ -39,6 +41,7 @@ class Run:
     title: str = "ncpost run chart"
     # one line per acknowledged alarm: who, when, cause, action (ncpost.loop.store.Alarm)
     acknowledgements: tuple[str, ...] = field(default_factory=tuple)
+    feature: str = "main"  # the part's feature this run is of
 
     def capability(self) -> Capability:
         return capability(self.measured, self.desired, self.tolerance)
@@ -50,20 +53,36 @@ class Run:
         return wear_capability(self.measured, self.desired, self.tolerance, starts)
 
 
-def chart_png(run: Run) -> bytes:
-    """The run chart: dimension with tolerance and dead band above, compensation below."""
-    if not run.parts:
+def chart_png(*runs: Run) -> bytes:
+    """The run chart: dimension with tolerance and dead band above, compensation below; with
+    several runs (one per feature) one chart each, stacked, 600 pixels high each."""
+    if not runs or not all(run.parts for run in runs):
         raise BadInput("nothing to chart: no measured parts")
     import matplotlib
 
     matplotlib.use("Agg")
     from matplotlib import pyplot as plt
+
+    width, height = CHART_SIZE_IN
+    fig, axes = plt.subplots(
+        2 * len(runs), 1, figsize=(width, height * len(runs)), dpi=CHART_DPI,
+        gridspec_kw={"height_ratios": [3, 1.3] * len(runs)}, squeeze=False,
+    )
+    for index, run in enumerate(runs):
+        top, bottom = axes[2 * index][0], axes[2 * index + 1][0]
+        bottom.sharex(top)
+        _draw(top, bottom, run)
+    fig.tight_layout()
+    buffer = io.BytesIO()
+    fig.savefig(buffer, format="png", dpi=CHART_DPI)
+    plt.close(fig)
+    return buffer.getvalue()
+
+
+def _draw(top: Any, bottom: Any, run: Run) -> None:
     from matplotlib.ticker import MaxNLocator
 
-    fig, (top, bottom) = plt.subplots(
-        2, 1, sharex=True, figsize=CHART_SIZE_IN, dpi=CHART_DPI,
-        gridspec_kw={"height_ratios": [3, 1.3]},
-    )
+    top.tick_params(labelbottom=False)
     d, t, e = run.desired, run.tolerance, run.e_lim
     top.axhspan(d - t, d + t, color="#d8f0d8", label=f"tolerance ±{t}")
     top.axhspan(d - e, d + e, color="#b8e0b8", label=f"dead band ±{e}")
@@ -97,11 +116,6 @@ def chart_png(run: Run) -> bytes:
     bottom.set_xlabel("part")
     bottom.xaxis.set_major_locator(MaxNLocator(integer=True))
     bottom.grid(alpha=0.3)
-    fig.tight_layout()
-    buffer = io.BytesIO()
-    fig.savefig(buffer, format="png", dpi=CHART_DPI)
-    plt.close(fig)
-    return buffer.getvalue()
 
 
 def _fmt(value: float | None, digits: int = 4) -> str:
@@ -138,7 +152,22 @@ def summary_rows(cap: Capability, wear: WearCapability | None = None) -> list[tu
     ]
 
 
-def report_html(run: Run) -> str:
+CAPABILITY_COLUMNS = ("parts", "in tolerance", "largest error (mm)", "mean (mm)", "sigma (mm)",
+                      "Cp", "Cpk")
+
+
+def capability_line(run: Run) -> str:
+    """One feature's capability in one line, for the command line."""
+    rows = dict(summary_rows(run.capability()))
+    return f"{run.feature}: " + ", ".join(f"{name} {rows[name]}" for name in CAPABILITY_COLUMNS)
+
+
+def report_html(*runs: Run) -> str:
+    """The report page; several runs (one per feature): one capability row and one run chart
+    per feature."""
+    if len(runs) > 1:
+        return _features_html(runs)
+    (run,) = runs
     png = base64.b64encode(chart_png(run)).decode("ascii")
     rows = "\n".join(
         f"<tr><th>{html.escape(k)}</th><td>{html.escape(v)}</td></tr>"
@@ -170,55 +199,122 @@ th,td{{border:1px solid #ccc;padding:.25em .6em;text-align:left}}</style></head>
 """
 
 
-def write_report(run: Run, output: Path) -> None:
-    """Write a `.png` chart or a self-contained `.html` report, atomically."""
+def _features_html(runs: tuple[Run, ...]) -> str:
+    head = "".join(f"<th>{html.escape(c)}</th>" for c in ("feature", *CAPABILITY_COLUMNS))
+    rows = []
+    for run in runs:
+        values = dict(summary_rows(run.capability()))
+        cells = "".join(f"<td>{html.escape(values[c])}</td>" for c in CAPABILITY_COLUMNS)
+        rows.append(f"<tr><th>{html.escape(run.feature)}</th>{cells}</tr>")
+    charts = []
+    for run in runs:
+        png = base64.b64encode(chart_png(run)).decode("ascii")
+        name = html.escape(run.feature)
+        lists = "".join(
+            f"<h3>{title}</h3><ul>{items or '<li>none</li>'}</ul>" for title, items in (
+                ("Alarms", "".join(f"<li>part {p}: {html.escape(k)}</li>"
+                                   for p, k in run.alarms)),
+                ("Re-measured", "".join(f"<li>part {p}: first reading {m:.4f}, measured "
+                                        "again</li>" for p, m in run.remeasured)),
+                ("Process events", "".join(f"<li>before part {p}: {html.escape(k)}</li>"
+                                           for p, k in run.events))))
+        charts.append(f'<section id="feature-{name}"><h2>{name}</h2>'
+                      f'<img alt="run chart of {name}" width="1000" height="600" '
+                      f'src="data:image/png;base64,{png}">{lists}</section>')
+    acks = "".join(f"<li>{html.escape(line)}</li>" for line in runs[0].acknowledgements
+                   ) or "<li>none</li>"
+    title = html.escape(runs[0].title)
+    return f"""<!DOCTYPE html>
+<html lang="en"><head><meta charset="utf-8"><title>{title}</title>
+<style>body{{font-family:sans-serif;margin:1.5em}}table{{border-collapse:collapse}}
+th,td{{border:1px solid #ccc;padding:.25em .6em;text-align:left}}</style></head>
+<body><h1>{title}</h1>
+<h2>Capability</h2><table id="capability"><tr>{head}</tr>{"".join(rows)}</table>
+{"".join(charts)}
+<h2>Acknowledgements</h2><ul id="acknowledgements">{acks}</ul>
+</body></html>
+"""
+
+
+def write_report(run: Run | Sequence[Run], output: Path) -> None:
+    """Write a `.png` chart or a self-contained `.html` report, atomically (one run, or one
+    per feature)."""
+    runs = (run,) if isinstance(run, Run) else tuple(run)
     suffix = output.suffix.lower()
     if suffix == ".png":
-        atomic_write_bytes(output, chart_png(run))
+        atomic_write_bytes(output, chart_png(*runs))
     elif suffix in (".html", ".htm"):
-        atomic_write_text(output, report_html(run))
+        atomic_write_text(output, report_html(*runs))
     else:
         raise BadInput("report must end in .png or .html", source=output)
 
 
 def run_from_state(state: Path, profile: object | None = None) -> Run:
-    """What the service saw: the final decision of every part, alarms, and the uncompensated
-    series when one is known (a `uncompensated.csv` beside the store, as the demo writes)."""
+    """What the service saw of the profile's first feature (of a profile without features:
+    everything), as `runs_from_state` gives it."""
+    return runs_from_state(state, profile)[0]
+
+
+def runs_from_state(state: Path, profile: object | None = None) -> list[Run]:
+    """What the service saw, one run per feature (in the profile's order; a feature the state
+    knows but the profile does not, after them): the final decision of every part, alarms, and
+    the uncompensated series when one is known (a `uncompensated.csv` beside the store, as the
+    demo writes; with a `feature` column for several features)."""
     from ncpost.loop.store import Store
     from ncpost.profile import Profile, load_profile
-    from ncpost.sim.series import load_series
 
     with Store(state, create=False, check=True) as store:
-        decisions = store.final_decisions()
-        alarms = tuple((a.part, a.kind) for a in store.alarms() if a.part is not None)
-        remeasured = tuple(store.remeasured())
-        events = tuple((e["part"], e["kind"]) for e in store.events())
-        acknowledgements = tuple(line for a in store.alarms()
-                                 if (line := a.acknowledgement()) is not None)
         config = store.meta("config") or {}
-    if not decisions:
-        raise BadInput("no decisions stored yet: nothing to report", source=state)
-    if not isinstance(profile, Profile):
-        source = config.get("profile") if isinstance(config, dict) else None
-        profile = load_profile(source) if source and Path(source).exists() else load_profile()
-    uncompensated = None
-    sidecar = Path(state) / "uncompensated.csv"
-    if sidecar.exists():
-        known = load_series(sidecar)
-        by_part = dict(zip(known.parts, known.dimension, strict=True))
-        if all(d.part in by_part for d in decisions):
-            uncompensated = tuple(by_part[d.part] for d in decisions)
-    return Run(
-        parts=tuple(d.part for d in decisions),
-        measured=tuple(d.measured for d in decisions),
-        compensation=tuple(d.applied for d in decisions),
-        desired=profile.process.desired,
-        tolerance=profile.process.tolerance,
-        e_lim=profile.law.e_lim,
-        uncompensated=uncompensated,
-        alarms=alarms,
-        remeasured=remeasured,
-        events=events,
-        acknowledgements=acknowledgements,
-        title=f"ncpost run chart: {Path(state).resolve()}",
-    )
+        if not isinstance(profile, Profile):
+            source = config.get("profile") if isinstance(config, dict) else None
+            profile = load_profile(source) if source and Path(source).exists() \
+                else load_profile()
+        known = profile.feature_names
+        stored = store.decided_features()
+        if not stored:
+            raise BadInput("no decisions stored yet: nothing to report", source=state)
+        names = [n for n in known if n in stored] + [n for n in stored if n not in known]
+        alarms = store.alarms()
+        acknowledgements = tuple(line for a in alarms
+                                 if (line := a.acknowledgement()) is not None)
+        runs = []
+        for name in names:
+            decisions = store.final_decisions(feature=name)
+            feature = profile.feature_named(name) if name in known else None
+            law = feature.law if feature is not None else profile.law
+            runs.append(Run(
+                parts=tuple(d.part for d in decisions),
+                measured=tuple(d.measured for d in decisions),
+                compensation=tuple(d.applied for d in decisions),
+                desired=feature.desired if feature else profile.process.desired,
+                tolerance=feature.tolerance if feature else profile.process.tolerance,
+                e_lim=law.e_lim,
+                uncompensated=_uncompensated(Path(state), name, decisions),
+                alarms=tuple((a.part, a.kind) for a in alarms if a.part is not None
+                             and a.feature in (None, name)),
+                remeasured=tuple(store.remeasured(feature=name)),
+                events=tuple((e["part"], e["kind"]) for e in store.events()
+                             if e["feature"] in (None, name)),
+                acknowledgements=acknowledgements,
+                title=f"ncpost run chart: {Path(state).resolve()}"
+                      + ("" if len(names) == 1 and name == known[0] else f" ({name})"),
+                feature=name,
+            ))
+    return runs
+
+
+def _uncompensated(state: Path, feature: str, decisions: Sequence[Any]
+                   ) -> tuple[float, ...] | None:
+    from ncpost.sim.series import load_series, series_features
+
+    sidecar = state / "uncompensated.csv"
+    if not sidecar.exists():
+        return None
+    names = series_features(sidecar.read_text(encoding="utf-8"), str(sidecar))
+    if names and feature not in names:
+        return None
+    known = load_series(sidecar, feature if names else None)
+    by_part = dict(zip(known.parts, known.dimension, strict=True))
+    if all(d.part in by_part for d in decisions):
+        return tuple(by_part[d.part] for d in decisions)
+    return None

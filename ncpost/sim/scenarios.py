@@ -15,9 +15,13 @@ A scenario can also say how the plant differs from the profile, in its file name
 `__queue=Q` (Q parts wait between grinder and gauge), e.g. `table2_baseline__gain=0.5.csv`.
 Without them a series runs with gain 1 and queue 0, so any folder of series CSVs is a suite.
 
+Scenarios of several features per part (a `feature` column, docs/interface.md 3.4) are kept
+apart, in `ncpost/data/feature_scenarios/`: the bench runs one feature's law per series, and
+`ncpost replay --feature`, `ncpost demo --scenario` and the report take them.
+
 Regenerate the shipped suite (the files are committed; a test checks they match):
 
-    python -m ncpost.sim.scenarios [DIR]
+    python -m ncpost.sim.scenarios [DIR [FEATURE_DIR]]
 """
 
 from __future__ import annotations
@@ -29,9 +33,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 from ncpost.process_events import EventKind
-from ncpost.sim.series import Series, load_series, write_series
+from ncpost.sim.series import Series, load_series, write_feature_series, write_series
 
 DESIRED = 9.435
 # Part-to-part scatter of a precision grinder at the gauge: 1 um (Table 2's steady stretch,
@@ -199,22 +204,79 @@ SUITE: tuple[Spec, ...] = (
 )
 
 
+def stepped_shaft(seed: int = 21, parts: int = 60) -> dict[str, Series]:
+    """A stepped shaft: three diameters plunge-ground with one wheel, each gauged by its own
+    channel, each with its own disturbance (machine_profiles/stepped_shaft_fanuc.toml).
+
+    od1 (20 mm) comes from a cold machine: 12 um undersize at the start, warming up with a time
+    constant of 10 parts to 1 um over. od2 (25 mm) is steady 3 um over, but its gauge channel
+    sees chips in the shoulder's undercut: on 4 parts (never the first) the first reading is
+    10-25 um too big, a second reading is true. od3 (30 mm, the bearing seat, tolerance 8 um)
+    is steady until the steady rest is re-set after part 30: from part 31 on it is 9 um
+    bigger. Each has the 1 um part scatter.
+    """
+    rng = random.Random(seed)
+    sizes = {"od1": 20.0, "od2": 25.0, "od3": 30.0}
+    truth = {
+        "od1": [sizes["od1"] + 0.001 - 0.013 * math.exp(-k / 10.0) for k in range(parts)],
+        "od2": [sizes["od2"] + 0.003] * parts,
+        "od3": [sizes["od3"] + (0.009 if k >= 30 else 0.0) for k in range(parts)],
+    }
+    errors = {name: [0.0] * parts for name in sizes}
+    for k in rng.sample(range(1, parts), 4):
+        errors["od2"][k] = rng.uniform(0.010, 0.025)
+    found = {}
+    for name in sizes:
+        dims = [size + rng.gauss(0.0, SCATTER) for size in truth[name]]
+        found[name] = _series(dims, errors[name], noise_free=truth[name])
+    return found
+
+
+@dataclass(frozen=True)
+class FeatureSpec:
+    """A scenario of several features per part: its name and how its series are made."""
+
+    stem: str
+    make: Callable[[], dict[str, Series]]
+    story: str
+
+
+FEATURE_SUITE: tuple[FeatureSpec, ...] = (
+    FeatureSpec("stepped_shaft", stepped_shaft, stepped_shaft.__doc__.splitlines()[0]),
+)
+
+
 def default_dir() -> Path:
     return Path(str(resources.files("ncpost") / "data" / "scenarios"))
 
 
+def feature_dir() -> Path:
+    return Path(str(resources.files("ncpost") / "data" / "feature_scenarios"))
+
+
+def generate_features(directory: str | Path | None = None) -> list[Path]:
+    """Write every scenario of several features into `directory` (default: the package's)."""
+    return _write_suite(directory or feature_dir(), FEATURE_SUITE, write_feature_series)
+
+
 def generate(directory: str | Path | None = None) -> list[Path]:
     """Write every scenario of the suite into `directory` (default: the package's own)."""
-    folder = Path(directory) if directory is not None else default_dir()
+    return _write_suite(directory or default_dir(), SUITE, write_series)
+
+
+def _write_suite(directory: str | Path, specs: tuple[Any, ...],
+                 write: Callable[[Path, Any], None]) -> list[Path]:
+    folder = Path(directory)
     folder.mkdir(parents=True, exist_ok=True)
     written = []
-    for spec in SUITE:
+    for spec in specs:
         path = folder / f"{spec.stem}.csv"
-        write_series(path, spec.make())
+        write(path, spec.make())
         written.append(path)
     return written
 
 
 if __name__ == "__main__":
-    for written_path in generate(sys.argv[1] if len(sys.argv) > 1 else None):
+    for written_path in [*generate(sys.argv[1] if len(sys.argv) > 1 else None),
+                         *generate_features(sys.argv[2] if len(sys.argv) > 2 else None)]:
         print(written_path)

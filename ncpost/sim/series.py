@@ -1,6 +1,9 @@
 """Series CSV files (`part,dimension[,gauge_error][,event][,noise_free]`): strict reading, clear
 errors.
 
+A series of several features per part has a `feature` column (`part,feature,dimension,...`,
+one row per part and feature): each feature's rows are a series of their own, read by name.
+
 `event` names a process event that happened before that part was ground (empty: none);
 `noise_free` is the part's uncompensated size without the part scatter, which a generator knows
 and the bench's causal bound is told.
@@ -10,6 +13,8 @@ from __future__ import annotations
 
 import csv
 import math
+import re
+from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -53,7 +58,32 @@ def _number(text: str, column: str, source: str, line: int) -> float:
     return value
 
 
-def parse_series(text: str, source: str = "<series>") -> Series:
+FEATURE_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}")
+
+
+def series_features(text: str, source: str = "<series>") -> tuple[str, ...]:
+    """The features of a series with a `feature` column, in the order they first come; ()
+    for a series of one feature."""
+    reader = csv.reader(text.splitlines())
+    header = [h.strip() for h in next(reader, [])]
+    if "feature" not in header:
+        return ()
+    column = header.index("feature")
+    names: dict[str, None] = {}
+    for line_no, row in enumerate(reader, start=2):
+        if not row or all(not cell.strip() for cell in row):
+            continue
+        name = row[column].strip() if column < len(row) else ""
+        if not FEATURE_NAME.fullmatch(name):
+            raise BadInput(f"column 'feature': {name!r} is not a feature name (letters, "
+                           "digits, '_' or '-', at most 32)", source=source, line=line_no)
+        names.setdefault(name)
+    return tuple(names)
+
+
+def parse_series(text: str, source: str = "<series>", feature: str | None = None) -> Series:
+    """The series in `text`; of one feature's rows where it has a `feature` column (then
+    `feature` is required). A series without that column is the series of any feature."""
     lines = text.splitlines()
     if not any(line.strip() for line in lines):
         raise BadInput("empty file: expected a header 'part,dimension'", source=source)
@@ -64,6 +94,12 @@ def parse_series(text: str, source: str = "<series>") -> Series:
             raise BadInput(f"missing column '{column}' (header is: {','.join(header)})",
                            source=source, line=1)
     index = {name: i for i, name in enumerate(header)}
+    if "feature" in index:
+        known = series_features(text, source)
+        if feature is None or feature not in known:
+            asked = "" if feature is None else f"no rows of feature {feature!r}; "
+            raise BadInput(f"{asked}the series has several features ({', '.join(known)}): "
+                           "give one (--feature NAME)", source=source)
     has_error = "gauge_error" in index
     parts: list[int] = []
     dims: list[float] = []
@@ -76,6 +112,8 @@ def parse_series(text: str, source: str = "<series>") -> Series:
         if len(row) != len(header):
             raise BadInput(f"expected {len(header)} fields, found {len(row)}", source=source,
                            line=line_no)
+        if "feature" in index and row[index["feature"]].strip() != feature:
+            continue
         part_text = row[index["part"]].strip()
         if not part_text.isdigit() or int(part_text) < 1:
             raise BadInput(f"column 'part': '{part_text}' is not a positive whole number",
@@ -109,13 +147,27 @@ def _event(text: str, source: str, line: int) -> EventKind | None:
     return EventKind(text)
 
 
-def load_series(path: str | Path) -> Series:
-    path = Path(path)
+def _read(path: Path) -> str:
     try:
-        text = path.read_text(encoding="utf-8")
+        return path.read_text(encoding="utf-8")
     except (OSError, UnicodeDecodeError) as exc:
         raise BadInput(f"cannot read series: {exc.strerror or exc}", source=path) from None
-    return parse_series(text, str(path))
+
+
+def load_series(path: str | Path, feature: str | None = None) -> Series:
+    """A series file; `feature`: that feature's rows of a series with a `feature` column."""
+    path = Path(path)
+    return parse_series(_read(path), str(path), feature)
+
+
+def load_feature_series(path: str | Path) -> dict[str, Series]:
+    """Every feature's series of a file with a `feature` column, in the file's order."""
+    path = Path(path)
+    text = _read(path)
+    names = series_features(text, str(path))
+    if not names:
+        raise BadInput("no column 'feature': a series of one feature", source=path)
+    return {name: parse_series(text, str(path), name) for name in names}
 
 
 def write_series(path: str | Path, series: Series) -> None:
@@ -132,3 +184,27 @@ def write_series(path: str | Path, series: Series) -> None:
                             + ([repr(series.gauge_error[i])] if with_error else [])
                             + ([series.event(i) or ""] if with_events else [])
                             + ([repr(truth[i])] if truth is not None else []))
+
+
+def write_feature_series(path: str | Path, series: Mapping[str, Series]) -> None:
+    """Several features' series in one file, one row per part and feature, part by part
+    (the features of a part in the mapping's order); every feature has the same parts. A
+    column is written when any feature has it (`gauge_error` 0, `event` empty elsewhere)."""
+    if len({s.parts for s in series.values()}) != 1:
+        raise ValueError("every feature's series must have the same parts")
+    used = ["dimension"]
+    used += ["gauge_error"] if any(any(s.gauge_error) for s in series.values()) else []
+    used += ["event"] if any(any(s.events) for s in series.values()) else []
+    with_truth = all(s.noise_free is not None for s in series.values())
+    used += ["noise_free"] if with_truth else []
+    with open(path, "w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle, lineterminator="\n")
+        writer.writerow(["part", "feature", *used])
+        first = next(iter(series.values()))
+        for i, part in enumerate(first.parts):
+            for name, one in series.items():
+                cells = {"dimension": repr(one.dimension[i]),
+                         "gauge_error": repr(one.gauge_error[i]),
+                         "event": one.event(i) or "",
+                         "noise_free": repr(one.noise_free[i]) if with_truth else ""}
+                writer.writerow([part, name, *(cells[c] for c in used)])
