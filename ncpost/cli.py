@@ -299,7 +299,9 @@ def serve(
     http: HttpOpt = None,
 ) -> None:
     """The shop-floor service: listener + watcher + law + rewriter + drop, until SIGTERM/SIGINT."""
-    from ncpost.loop.service import EventLog, resolve_config, run_service
+    from ncpost.loop.config import resolve_config
+    from ncpost.loop.log import EventLog
+    from ncpost.loop.run import run_service
     from ncpost.profile import load_profile
 
     config = resolve_config(load_profile(profile), port=port, inbox=inbox, jobs=jobs,

@@ -12,7 +12,7 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from test_service_helpers import (
+from support.service import (
     InProcessService,
     program_header,
     record_text,

@@ -20,7 +20,8 @@ from ncpost.errors import BadInput
 from ncpost.gcode import ENCODING, ERRORS
 from ncpost.gcode.engine import rewrite_pieces
 from ncpost.gcode.plan import PlanCache, build_plan
-from ncpost.loop.service import MasterRefused, drop_program, program_for
+from ncpost.loop.drop import drop_program, program_for
+from ncpost.loop.master import MasterRefused, master_file
 from ncpost.loop.store import DecisionRow
 from ncpost.profile import profile_from_dict
 
@@ -177,11 +178,11 @@ def decision(offset: str) -> DecisionRow:
 
 
 def streamed_program(prof, master: Path, row: DecisionRow) -> bytes:
-    return b"".join(program_for(prof, master, row, "smtilc"))
+    return b"".join(program_for(prof, master_file(prof, master), row, "smtilc"))
 
 
 def drop(prof, master: Path, jobs: Path, row: DecisionRow, plans: PlanCache) -> bytes:
-    name, sha = drop_program(prof, master, jobs, row, "smtilc", plans)
+    name, sha = drop_program(prof, master_file(prof, master, plans), jobs, row, "smtilc")
     data = (jobs / name).read_bytes()
     assert hashlib.sha256(data).hexdigest() == sha
     assert data == streamed_program(prof, master, row)  # exact bytes, from the file as it is
@@ -217,7 +218,7 @@ def test_the_cache_sees_every_change_of_the_master(tmp_path: Path) -> None:
     before = {path.name: path.read_bytes() for path in jobs.iterdir()}
     for _ in range(2):
         with pytest.raises(MasterRefused, match=r"master.nc:4: G92"):
-            drop_program(prof, master, jobs, row, "smtilc", plans)
+            drop_program(prof, master_file(prof, master, plans), jobs, row, "smtilc")
     assert {path.name: path.read_bytes() for path in jobs.iterdir()} == before
 
 

@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 
 from ncpost.gcode.program_end import missing_end
-from ncpost.loop.master import MasterRefused, MasterUnsettled, MasterWatch
-from ncpost.loop.service import drop_program
+from ncpost.loop.drop import drop_program
+from ncpost.loop.master import MasterRefused, MasterUnsettled, MasterWatch, master_file
 from ncpost.loop.store import DecisionRow, DropStatus
 from ncpost.profile import profile_from_dict
 
@@ -209,5 +209,5 @@ def test_a_truncated_master_file_is_refused_by_drop_program(tmp_path: Path) -> N
     jobs.mkdir()
     master.write_bytes(sample("insert_35deg_fanuc.nc")[:4000])
     with pytest.raises(MasterRefused, match="incomplete"):
-        drop_program(fanuc(), master, jobs, decision("0.004"), "smtilc")
+        drop_program(fanuc(), master_file(fanuc(), master), jobs, decision("0.004"), "smtilc")
     assert list(jobs.iterdir()) == []

@@ -10,7 +10,7 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from test_service_helpers import (
+from support.service import (
     Missing,
     Serve,
     emulated_gauge,

@@ -11,7 +11,7 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from test_service_helpers import (
+from support.service import (
     Serve,
     history,
     record_text,

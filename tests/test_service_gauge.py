@@ -6,7 +6,7 @@ from __future__ import annotations
 from decimal import Decimal
 
 import pytest
-from test_service_helpers import (
+from support.service import (
     Serve,
     emulated_gauge,
     history,

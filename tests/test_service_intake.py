@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_service_helpers import (
+from support.service import (
     Intake,
     Serve,
     record_text,

@@ -12,7 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
-from test_service_helpers import (
+from support.service import (
     Serve,
     program_header,
     record_text,

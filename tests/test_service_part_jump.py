@@ -7,7 +7,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from test_service_helpers import (
+from support.service import (
     Serve,
     history,
     ncpost,

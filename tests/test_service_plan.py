@@ -9,7 +9,7 @@ import time
 from decimal import Decimal
 
 import pytest
-from test_service_helpers import (
+from support.service import (
     MASTER,
     Serve,
     program_header,

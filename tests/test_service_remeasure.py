@@ -12,7 +12,7 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from test_service_helpers import (
+from support.service import (
     InProcessService,
     record_text,
     wait_until,
@@ -22,7 +22,9 @@ from test_service_helpers import (
 
 from ncpost.laws import LAWS, register
 from ncpost.laws.smtilc import SMTILC
-from ncpost.loop.service import EventLog, Service, resolve_config
+from ncpost.loop.config import resolve_config
+from ncpost.loop.log import EventLog
+from ncpost.loop.service import Service
 from ncpost.loop.store import Store
 from ncpost.profile import load_profile
 

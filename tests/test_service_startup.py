@@ -12,7 +12,7 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from test_service_helpers import Serve, ncpost, write_profile
+from support.service import Serve, ncpost, write_profile
 
 from ncpost.loop.store import DB_NAME, Reading, Store
 

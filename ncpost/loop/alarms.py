@@ -9,11 +9,13 @@ so a crash between the two never leaves a stale or missing alarm file for long.
 from __future__ import annotations
 
 import json
+from collections.abc import Iterable
 from enum import StrEnum
 from pathlib import Path
 
 from ncpost.fsutil import atomic_writer
-from ncpost.loop.store import Alarm, Store
+from ncpost.loop.events import AlarmCleared, AlarmRaised
+from ncpost.loop.store import Alarm, NewAlarm, Store
 
 ALARM_DIR = "alarms"
 
@@ -68,6 +70,18 @@ KINDS: dict[AlarmKind, str] = {
     AlarmKind.PLANT_LINK: "the MQTT broker cannot be reached: messages wait in the state; "
                           "compensation goes on",
 }
+
+
+def raise_alarm(store: Store, alarm: NewAlarm) -> list[AlarmRaised]:
+    """Inside a transaction: one alarm per standing condition, not one per reading."""
+    if store.uncleared(alarm.kind) is not None:
+        return []
+    return [AlarmRaised.of(store.add_alarm(alarm), alarm)]
+
+
+def clear_alarms(store: Store, kinds: Iterable[str]) -> list[AlarmCleared]:
+    """Inside a transaction: the conditions behind these kinds of alarm went away."""
+    return [AlarmCleared(i, kind) for kind in kinds for i in store.clear(kind)]
 
 
 def publish_text(path: Path, text: str) -> None:

@@ -28,7 +28,7 @@ from ncpost.errors import BadInput
 from ncpost.gcode.program_end import missing_end
 
 if TYPE_CHECKING:
-    from ncpost.gcode.plan import Plan
+    from ncpost.gcode.plan import Plan, PlanCache
     from ncpost.profile import Profile
 
 
@@ -91,6 +91,17 @@ def complete_copy(profile: Profile, path: Path, data: bytes, plan: Plan | None,
     if why is not None:
         raise MasterRefused(f"{path}: {why}")
     return MasterCopy(path, data, sha256 or hashlib.sha256(data).hexdigest(), plan)
+
+
+def master_file(profile: Profile, path: Path, plans: PlanCache | None = None) -> MasterCopy:
+    """The master file as it is now, checked complete (no settling: for tools and tests; the
+    service goes through its MasterWatch). `plans` keeps its plan between calls."""
+    data, _ = read_master(path)
+    try:
+        plan = plans.plan(profile, path) if plans is not None else None
+    except OSError as exc:
+        raise MasterRefused(f"{path}: cannot read master: {exc.strerror or exc}") from None
+    return complete_copy(profile, path, data, plan)
 
 
 def refusal(profile: Profile, copy: MasterCopy) -> str | None:

@@ -1,0 +1,54 @@
+"""The service's JSON log: one object per line and event, on stderr and in the log file."""
+
+from __future__ import annotations
+
+import json
+import sys
+import threading
+from pathlib import Path
+from typing import IO, Any
+
+from ncpost.loop.store import now
+
+
+class EventLog:
+    """One JSON object per line and event, on stderr and in the log file.
+
+    A log file that cannot be written (its disk full) never stops the service: the line still
+    goes to stderr, and the file gets the lines again once it can take them.
+    """
+
+    def __init__(self, log_file: Path | None = None, stream: IO[str] | None = None) -> None:
+        self.stream = stream if stream is not None else sys.stderr
+        # Unbuffered: a line the disk refused is not kept back to come out half, later.
+        self.file = open(log_file, "ab", buffering=0) if log_file else None  # noqa: SIM115
+        self.log_file = log_file
+        self._file_failed = False  # the last write to the file failed or came out short
+        self._lock = threading.Lock()
+
+    def __call__(self, event: str, **fields: Any) -> None:
+        line = json.dumps({"ts": now(), "event": event, **fields}, default=str) + "\n"
+        with self._lock:
+            self.stream.write(line)
+            self.stream.flush()
+            if self.file is not None:
+                self._to_file(line)
+
+    def _to_file(self, line: str) -> None:
+        assert self.file is not None
+        data = ("\n" + line if self._file_failed else line).encode("utf-8")
+        try:
+            written = self.file.write(data)
+        except OSError as exc:
+            if not self._file_failed:
+                self.stream.write(json.dumps({"ts": now(), "event": "log_file_unwritable",
+                                              "path": str(self.log_file),
+                                              "detail": exc.strerror or str(exc)}) + "\n")
+                self.stream.flush()
+            self._file_failed = True
+            return
+        self._file_failed = written != len(data)
+
+    def close(self) -> None:
+        if self.file is not None:
+            self.file.close()

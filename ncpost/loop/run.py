@@ -1,0 +1,83 @@
+"""`ncpost serve` as a process: the gauge listener, the plant outputs and the service loop on
+their threads, stopped by SIGTERM or SIGINT; a state folder that takes no write at start is
+waited for."""
+
+from __future__ import annotations
+
+import signal
+import threading
+
+from ncpost.loop.config import ServiceConfig
+from ncpost.loop.inbox import state_trouble
+from ncpost.loop.log import EventLog
+from ncpost.loop.service import Remeasurer, Service
+from ncpost.loop.store import now
+
+
+def open_service(config: ServiceConfig, log: EventLog, remeasure: Remeasurer | None,
+                 stop: threading.Event) -> Service | None:
+    """The service on its state folder; one that takes no write yet (its disk full at start)
+    is waited for with backoff and a `state_unwritable` line, not an exit 1 that a supervisor
+    restarts into the same full disk. None if stopped meanwhile."""
+    svc = config.profile.service
+    backoff, since = svc.drop_retry_min, now()
+    while True:
+        try:
+            return Service(config, log, remeasure)
+        except Exception as exc:
+            why = state_trouble(exc)
+            if why is None:
+                raise
+        log("state_unwritable", state=str(config.state), detail=why, since=since,
+            retry_in=backoff)
+        if stop.wait(backoff):
+            return None
+        backoff = min(2 * backoff, svc.drop_retry_max)
+
+
+def run_service(config: ServiceConfig, log: EventLog | None = None) -> None:
+    """`ncpost serve`: gauge listener (if a port is given) + watcher + decisions, until a signal."""
+    log = log or EventLog(config.log_file)
+    stop = threading.Event()
+    service_box: list[Service] = []
+
+    def on_signal(signum: int, frame: object) -> None:
+        # No logging here: the main thread may be inside the log's lock right now.
+        if service_box:  # a signal while the service is still being made just stops it
+            service_box[0].stop_signal = signal.Signals(signum).name
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+    listener_stop = threading.Event()
+    thread = None
+    remeasure = None
+    outputs = None
+    try:
+        if config.port:
+            from ncpost.gauge.listener import Listener  # only with a gauge: it opens ports
+
+            listener = Listener(config.profile, config.port, config.inbox,
+                                state_dir=config.state / "gauge",
+                                log=lambda fields: log(**fields))
+            remeasure = listener.request_remeasure
+            thread = threading.Thread(target=listener.run, args=(listener_stop,),
+                                      name="gauge-listener", daemon=True)
+        service = open_service(config, log, remeasure, stop)
+        if service is None:
+            return  # stopped while waiting for the state folder
+        service_box.append(service)
+        if thread is not None:
+            listener.count_from((service.store.last_part() or 0) + 1)
+            thread.start()
+        from ncpost.plant.outputs import PlantOutputs  # MQTT and OPC UA: imported when used
+
+        outputs = PlantOutputs(config.profile, config.state, log).start()
+        service.run(stop)
+    finally:
+        if outputs is not None:
+            outputs.stop()
+        listener_stop.set()
+        if thread is not None and thread.ident is not None:  # a start-up error came before it
+            thread.join(timeout=5)
+        log.close()
