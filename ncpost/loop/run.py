@@ -6,16 +6,18 @@ from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Sequence
 
 from ncpost.loop.config import ServiceConfig
 from ncpost.loop.inbox import state_trouble
 from ncpost.loop.log import EventLog
 from ncpost.loop.service import Remeasurer, Service
+from ncpost.loop.sinks import Sink
 from ncpost.loop.store import now
 
 
 def open_service(config: ServiceConfig, log: EventLog, remeasure: Remeasurer | None,
-                 stop: threading.Event) -> Service | None:
+                 stop: threading.Event, outputs: Sequence[Sink] = ()) -> Service | None:
     """The service on its state folder; one that takes no write yet (its disk full at start)
     is waited for with backoff and a `state_unwritable` line, not an exit 1 that a supervisor
     restarts into the same full disk. None if stopped meanwhile."""
@@ -23,7 +25,7 @@ def open_service(config: ServiceConfig, log: EventLog, remeasure: Remeasurer | N
     backoff, since = svc.drop_retry_min, now()
     while True:
         try:
-            return Service(config, log, remeasure)
+            return Service(config, log, remeasure, outputs=outputs)
         except Exception as exc:
             why = state_trouble(exc)
             if why is None:
@@ -35,8 +37,10 @@ def open_service(config: ServiceConfig, log: EventLog, remeasure: Remeasurer | N
         backoff = min(2 * backoff, svc.drop_retry_max)
 
 
-def run_service(config: ServiceConfig, log: EventLog | None = None) -> None:
-    """`ncpost serve`: gauge listener (if a port is given) + watcher + decisions, until a signal."""
+def run_service(config: ServiceConfig, log: EventLog | None = None,
+                outputs: Sequence[Sink] = ()) -> None:
+    """`ncpost serve`: gauge listener (if a port is given) + watcher + decisions, until a signal;
+    `outputs`: sinks besides the log, the alarm files and the job folder."""
     log = log or EventLog(config.log_file)
     stop = threading.Event()
     service_box: list[Service] = []
@@ -63,7 +67,7 @@ def run_service(config: ServiceConfig, log: EventLog | None = None) -> None:
             remeasure = listener.request_remeasure
             thread = threading.Thread(target=listener.run, args=(listener_stop,),
                                       name="gauge-listener", daemon=True)
-        service = open_service(config, log, remeasure, stop)
+        service = open_service(config, log, remeasure, stop, outputs)
         if service is None:
             return  # stopped while waiting for the state folder
         service_box.append(service)

@@ -81,7 +81,7 @@ class Service:
     def __init__(self, config: ServiceConfig, log: EventLog,
                  remeasure: Remeasurer | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 sinks: Sequence[Sink] | None = None) -> None:
+                 outputs: Sequence[Sink] = ()) -> None:
         self.config = config
         self.clock = clock  # for every retry: the state folder's, the sinks', the drop's
         self.profile = config.profile
@@ -109,8 +109,9 @@ class Service:
         self.watcher = self.intake.watcher
         self.dropper = Dropper(self.profile, config.jobs, self.master, self.store,
                                self.transaction, log, clock)
-        outputs = default_sinks(log) if sinks is None else list(sinks)
-        self.publisher = Publisher([*outputs, self.dropper], self.store, log, clock)
+        # `outputs`: more sinks (an offset file, ...), told after the log, before the drop
+        self.publisher = Publisher([*default_sinks(log), *outputs, self.dropper], self.store,
+                                   log, clock)
         self._blocked: Blocked | None = None  # the state folder takes no writes
         self.stop_signal: str | None = None  # set by a signal handler, logged by the loop
 

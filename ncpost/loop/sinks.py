@@ -18,7 +18,9 @@ Adding an output (docs/service.md "Adding an output") is one module with a class
                 if isinstance(event, DecisionMade) and event.row.final:
                     ...  # write it; raise to be called again with the same events
 
-and one line where the service builds its sinks (`ncpost.loop.service.default_sinks`).
+given to the service in `outputs` (`run_service(config, log, outputs=[OffsetFile(...)])`, which
+`ncpost serve` calls in ncpost/cli.py). The order sinks are told in: the alarm files, the log,
+the outputs, the job folder's program last.
 """
 
 from __future__ import annotations

@@ -370,14 +370,16 @@ class Intake:
         return names
 
 
-def start_intake(root: Path, clock: Callable[[], float] = time.monotonic) -> Intake:
-    """A Service on `root`'s profile (written with `settle = 0` if there is none)."""
+def start_intake(root: Path, clock: Callable[[], float] = time.monotonic,
+                 outputs: Sequence[Any] = ()) -> Intake:
+    """A Service on `root`'s profile (written with `settle = 0` if there is none), with
+    `outputs` as more sinks."""
     profile = root / "profile.toml"
     if not profile.exists():
         write_profile(root, service={"settle": 0, "hold_on": []})
     out = io.StringIO()
     config = resolve_config(load_profile(profile))
-    service = Service(config, EventLog(stream=out), clock=clock)
+    service = Service(config, EventLog(stream=out), clock=clock, outputs=outputs)
     service.watcher.start()  # the real observer; `run()` rescans as well, to be deterministic
     return Intake(root, service, out)
 
