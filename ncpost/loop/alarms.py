@@ -74,14 +74,16 @@ KINDS: dict[AlarmKind, str] = {
 
 def raise_alarm(store: Store, alarm: NewAlarm) -> list[AlarmRaised]:
     """Inside a transaction: one alarm per standing condition, not one per reading."""
-    if store.uncleared(alarm.kind) is not None:
+    if store.uncleared(alarm.kind, feature=alarm.feature) is not None:
         return []
     return [AlarmRaised.of(store.add_alarm(alarm), alarm)]
 
 
-def clear_alarms(store: Store, kinds: Iterable[str]) -> list[AlarmCleared]:
-    """Inside a transaction: the conditions behind these kinds of alarm went away."""
-    return [AlarmCleared(i, kind) for kind in kinds for i in store.clear(kind)]
+def clear_alarms(store: Store, kinds: Iterable[str],
+                 feature: str | None = None) -> list[AlarmCleared]:
+    """Inside a transaction: the conditions behind these kinds of alarm went away (of
+    `feature` and of the machine only, if a feature is given)."""
+    return [AlarmCleared(i, kind) for kind in kinds for i in store.clear(kind, feature=feature)]
 
 
 def publish_text(path: Path, text: str) -> None:

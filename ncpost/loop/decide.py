@@ -6,7 +6,7 @@ reading's status, decision rows, alarms raised and cleared, events) comes back a
 
 One `Decider` per feature: it gets that feature's law state and that feature's `History`
 (ncpost.loop.history), so one feature's hold, gap or pending re-measure never touches another's.
-Today there is one feature, `main`.
+A profile without [[feature]] tables has one, `main`.
 """
 
 from __future__ import annotations
@@ -49,9 +49,11 @@ class Policy:
         return cls(profile.process.queue, svc.max_part_jump, svc.max_out_of_tolerance_in_row,
                    frozenset(svc.hold_on), can_remeasure, str(state))
 
-    def alarm(self, kind: AlarmKind, message: str, part: int | None) -> NewAlarm:
-        """An alarm holds compensation when the profile says so (`service.hold_on`)."""
-        return NewAlarm(kind, message, part, kind in self.hold_on)
+    def alarm(self, kind: AlarmKind, message: str, part: int | None,
+              feature: str | None = None) -> NewAlarm:
+        """An alarm holds compensation when the profile says so (`service.hold_on`); of one
+        feature (it holds that feature only), or of the machine (None: every feature)."""
+        return NewAlarm(kind, message, part, kind in self.hold_on, feature)
 
 
 @dataclass(frozen=True)
@@ -150,6 +152,9 @@ class Decider:
         self.policy = policy
         self.feature = feature
 
+    def _alarm(self, kind: AlarmKind, message: str, part: int | None) -> NewAlarm:
+        return self.policy.alarm(kind, message, part, self.feature)
+
     # --- inputs that are not learned from --------------------------------------------------
     def bad(self, name: str, why: str, part: int | None) -> Outcome:
         """An inbox entry that is no measurement record."""
@@ -159,7 +164,7 @@ class Decider:
     def rejected(self, name: str, part: int | None, why: str) -> Outcome:
         """Rejected by the listener ("fault: ...") or implausible here ("implausible: ...")."""
         kind = AlarmKind.IMPLAUSIBLE if why.startswith("implausible") else AlarmKind.FAULT
-        alarm = self.policy.alarm(kind, f"part {part}: {why}", part)
+        alarm = self._alarm(kind, f"part {part}: {why}", part)
         return Outcome(ReadingStatus.REJECTED, why, raised=(alarm,),
                        events=(ReadingRejected(name, part, why),))
 
@@ -211,7 +216,7 @@ class Decider:
         decision = law.update(first, pending.applied, part=pending.part, remeasured=True)
         why = "re-measure asked for but none came: decided on the first reading"
         decision = replace(decision, reason=f"{why}; {decision.reason}")
-        alarm = self.policy.alarm(AlarmKind.REMEASURE_FAILED, f"part {pending.part}: {why}",
+        alarm = self._alarm(AlarmKind.REMEASURE_FAILED, f"part {pending.part}: {why}",
                                   pending.part)
         outcome = self._final(history, [self._row(history, law, decision, last, final=True)],
                               status=None)
@@ -238,7 +243,7 @@ class Decider:
                       "stored, not applied")
         # Only the newest part is ever re-measured. Anything older is late, or the gauge's part
         # count went back, and then the loop would learn nothing any more: say so.
-        alarms = (self.policy.alarm(
+        alarms = (self._alarm(
             AlarmKind.PART_ORDER, f"{detail}; a late record, or the gauge's part count went "
             "back (its gauge-state.json behind this state)", part),) if part < last.part else ()
         return Outcome(ReadingStatus.NOT_APPLIED, detail, raised=alarms,
@@ -251,7 +256,7 @@ class Decider:
                   f"(service.max_part_jump = {p.max_part_jump}): stored, not learned until "
                   f"`ncpost state confirm-part {part} --state {p.state}`")
         return Outcome(ReadingStatus.UNCONFIRMED, detail,
-                       raised=(p.alarm(AlarmKind.PART_JUMP, detail, part),),
+                       raised=(self._alarm(AlarmKind.PART_JUMP, detail, part),),
                        events=(ReadingNotApplied(name, part, detail),))
 
     # --- process events ----------------------------------------------------------------------
@@ -286,7 +291,8 @@ class Decider:
             applied=d.applied, compensation_next=d.compensation_next,
             offset_next=s.offset_of(s.counts(d.compensation_next)), action=d.action,
             reason=d.reason, law_state=law.state(), in_force=in_force(history, last),
-            oot_run=oot, drop_status=DropStatus.PENDING if final else DropStatus.NONE)
+            oot_run=oot, drop_status=DropStatus.PENDING if final else DropStatus.NONE,
+            feature=self.feature)
 
     def _hold(self, history: History, law: Law, measured: float, part: int, applied: float,
               last: DecisionRow | None, holding: list[Alarm]) -> NewDecision:
@@ -351,17 +357,17 @@ class Decider:
         cleared = list(CLEARED_BY_A_DECISION)
         if gap is not None and gap.unread:
             # a rejected reading raised its own alarm; a part with no reading at all has none
-            raised.append(p.alarm(AlarmKind.PART_MISSING, f"{gap.detail}, seen at part "
+            raised.append(self._alarm(AlarmKind.PART_MISSING, f"{gap.detail}, seen at part "
                                   f"{gap.part}", gap.unread[0]))
         if final.action == "alarm":
             kind = AlarmKind.COM_LIMIT if AlarmKind.COM_LIMIT in final.reason else \
                 AlarmKind.LAW_ALARM
-            raised.append(p.alarm(kind, f"part {final.part}: {final.reason}", final.part))
+            raised.append(self._alarm(kind, f"part {final.part}: {final.reason}", final.part))
         else:
             cleared += [AlarmKind.COM_LIMIT, AlarmKind.LAW_ALARM]
         n = p.max_out_of_tolerance_in_row
         if final.oot_run and final.oot_run % n == 0:
-            raised.append(p.alarm(AlarmKind.OUT_OF_TOLERANCE, f"{final.oot_run} parts in a row "
+            raised.append(self._alarm(AlarmKind.OUT_OF_TOLERANCE, f"{final.oot_run} parts in a row "
                                   f"out of tolerance, the last one part {final.part}",
                                   final.part))
         elif final.oot_run == 0:

@@ -13,18 +13,25 @@ from __future__ import annotations
 
 import hashlib
 import time
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from decimal import Decimal
 from pathlib import Path
 
 from ncpost.errors import BadInput
 from ncpost.fsutil import atomic_writer
-from ncpost.gcode import ENCODING, ERRORS, header_comment, program_filename
+from ncpost.gcode import ENCODING, ERRORS, header_comment, program_filename, rewrite_feature_lines
 from ncpost.gcode.engine import rewrite_pieces  # what rewrite_file streams: multi-line runs
 from ncpost.laws import dec
 from ncpost.loop.alarms import AlarmKind, clear_alarms, raise_alarm
 from ncpost.loop.events import DecisionMade, DropFailed, Event, ProgramDropped
-from ncpost.loop.master import MasterCopy, MasterRefused, MasterUnsettled, MasterWatch, refusal
+from ncpost.loop.master import (
+    MasterCopy,
+    MasterRefused,
+    MasterUnsettled,
+    MasterWatch,
+    program_features,
+    refusal,
+)
 from ncpost.loop.sinks import Retry
 from ncpost.loop.statecheck import baseline, set_reset_program
 from ncpost.loop.store import DecisionRow, DropStatus, NewAlarm, Store
@@ -36,22 +43,35 @@ Body = Callable[[], list[Event]]  # the writes of one transaction; returns what 
 Transaction = Callable[[Body], None]  # runs a body in the loop's one transaction, publishes
 
 
-def program_for(profile: Profile, master: MasterCopy, decision: DecisionRow,
-                law_name: str) -> Iterator[bytes]:
-    """The next program's bytes, in chunks of about 64 KB: the master with X shifted, the
-    header after its start. From the master's plan where there is one (the same bytes);
-    always from the copy's bytes, never from the file again."""
-    next_part = decision.part + 1 + profile.process.queue
-    header = header_comment(profile.nc.dialect, next_part, dec(decision.compensation_next),
-                            decision.offset_next, law_name)
-    plan = master.plan
-    if plan is not None and plan.renders(decision.offset_next):
-        yield plan.render(decision.offset_next, header)
-        return
+def feature_rows(store: Store, profile: Profile, decision: DecisionRow
+                 ) -> dict[str, DecisionRow | None]:
+    """With features: each program feature's current decision, `decision` for its own (the
+    newest final decision of each other one; None: none yet, offset 0)."""
+    return {name: decision if name == decision.feature
+            else store.latest_decision(final=True, feature=name)
+            for name in program_features(profile)}
+
+
+def feature_program(profile: Profile, master: MasterCopy, next_part: int,
+                    rows: Mapping[str, DecisionRow | None]) -> Iterator[bytes]:
+    """A master with feature sections: each section's X by its feature's offset, one header
+    line per feature (`... FEATURE=<name>`), streamed in chunks."""
+    headers, offsets = [], {}
+    for name, row in rows.items():
+        law = row.law_state["law"] if row is not None else profile.feature_named(name).law.name
+        com = dec(row.compensation_next) if row is not None else Decimal(0)
+        offsets[name] = row.offset_next if row is not None else Decimal(0)
+        headers.append(header_comment(profile.nc.dialect, next_part, com, offsets[name], law,
+                                      name))
+    yield from _chunks(rewrite_feature_lines(master.text(), offsets, profile,
+                                             source=str(master.path), headers=headers))
+
+
+def _chunks(pieces: Iterator[str]) -> Iterator[bytes]:
+    """Text pieces as byte chunks of about 64 KB."""
     pending: list[str] = []
     size = 0
-    for piece in rewrite_pieces(master.text(), decision.offset_next, profile,
-                                source=str(master.path), header=header):
+    for piece in pieces:
         pending.append(piece)
         size += len(piece)
         if size >= 65536:
@@ -60,8 +80,31 @@ def program_for(profile: Profile, master: MasterCopy, decision: DecisionRow,
     yield "".join(pending).encode(ENCODING, ERRORS)
 
 
+def program_for(profile: Profile, master: MasterCopy, decision: DecisionRow,
+                law_name: str, rows: Mapping[str, DecisionRow | None] | None = None
+                ) -> Iterator[bytes]:
+    """The next program's bytes, in chunks of about 64 KB: the master with X shifted, the
+    header after its start. From the master's plan where there is one (the same bytes);
+    always from the copy's bytes, never from the file again. With features, `rows` are every
+    program feature's current decision (`feature_rows`)."""
+    next_part = decision.part + 1 + profile.process.queue
+    if profile.has_features:
+        yield from feature_program(profile, master, next_part,
+                                   rows if rows is not None else {decision.feature: decision})
+        return
+    header = header_comment(profile.nc.dialect, next_part, dec(decision.compensation_next),
+                            decision.offset_next, law_name)
+    plan = master.plan
+    if plan is not None and plan.renders(decision.offset_next):
+        yield plan.render(decision.offset_next, header)
+        return
+    yield from _chunks(rewrite_pieces(master.text(), decision.offset_next, profile,
+                                      source=str(master.path), header=header))
+
+
 def drop_program(profile: Profile, master: MasterCopy, jobs: Path, decision: DecisionRow,
-                 law_name: str) -> tuple[str, str]:
+                 law_name: str, rows: Mapping[str, DecisionRow | None] | None = None
+                 ) -> tuple[str, str]:
     """Write the program atomically into the job folder; returns (name, sha256).
 
     Only if the master file still holds the bytes it was rendered from when the program is
@@ -73,7 +116,7 @@ def drop_program(profile: Profile, master: MasterCopy, jobs: Path, decision: Dec
     digest = hashlib.sha256()
     try:
         with atomic_writer(jobs / name) as out:
-            for chunk in program_for(profile, master, decision, law_name):
+            for chunk in program_for(profile, master, decision, law_name, rows):
                 digest.update(chunk)
                 out.write(chunk)
             if not master.unchanged():
@@ -134,8 +177,10 @@ class Dropper:
         started = time.monotonic()
         try:
             copy = self.master.copy(self.profile)
+            rows = feature_rows(self.store, self.profile, decision) \
+                if self.profile.has_features else None
             name, sha = drop_program(self.profile, copy, self.jobs, decision,
-                                     decision.law_state["law"])
+                                     decision.law_state["law"], rows)
         except MasterUnsettled as exc:
             self._failed(decision, DropStatus.PENDING, AlarmKind.MASTER_CHANGING, str(exc),
                          exc.wait)
@@ -152,6 +197,9 @@ class Dropper:
         def body() -> list[Event]:
             self.store.set_drop(decision.id, DropStatus.DROPPED, program=name, sha256=sha,
                                 in_force=decision.compensation_next)
+            for row in (rows or {}).values():  # the program carries every feature's offset
+                if row is not None and row.id != decision.id:
+                    self.store.set_in_force(row.id, row.compensation_next)
             self.store.supersede_pending(decision.id)
             return [*self._clear(*MASTER_ALARMS, AlarmKind.JOBS_UNWRITABLE),
                     ProgramDropped(decision.part, name, sha, str(decision.offset_next), ms)]

@@ -37,38 +37,38 @@ class History(Protocol):
 
 
 class StoreHistory:
-    """The store's history of one feature (today every row is the feature `main`'s)."""
+    """The store's history of one feature: its decisions, readings, events, holds."""
 
     def __init__(self, store: Store, feature: str = "main") -> None:
         self.store = store
         self.feature = feature
 
     def latest_decision(self, *, final: bool = False) -> DecisionRow | None:
-        return self.store.latest_decision(final=final)
+        return self.store.latest_decision(final=final, feature=self.feature)
 
     def final_decision_up_to(self, part: int) -> DecisionRow | None:
-        return self.store.final_decision_up_to(part)
+        return self.store.final_decision_up_to(part, feature=self.feature)
 
     def decided(self, part: int) -> bool:
-        return self.store.decided(part)
+        return self.store.decided(part, feature=self.feature)
 
     def first_reading(self, decision: DecisionRow) -> Decimal:
         return self.store.first_reading(decision)
 
     def reading_reasons(self, first: int, last: int) -> dict[int, str]:
-        return self.store.reading_reasons(first, last)
+        return self.store.reading_reasons(first, last, feature=self.feature)
 
     def unnumbered_bad_since(self, reading_id: int) -> int:
         return self.store.unnumbered_bad_since(reading_id)
 
     def dropped_event_since(self, decision_id: int | None, part: int) -> float | None:
-        return self.store.dropped_event_since(decision_id, part)
+        return self.store.dropped_event_since(decision_id, part, feature=self.feature)
 
     def latest_event(self) -> dict[str, Any] | None:
-        return self.store.latest_event()
+        return self.store.latest_event(feature=self.feature)
 
     def holding(self) -> list[Alarm]:
-        return self.store.holding()
+        return self.store.holding(feature=self.feature)
 
     def baseline(self) -> Baseline | None:
         return baseline(self.store)

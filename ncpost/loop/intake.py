@@ -98,7 +98,8 @@ class Intake:
                     return load_event(data, path)
                 except BadInput as exc:
                     raise BadRecord(exc.one_line()) from None
-            return read_inbox_record(data, path, rejected_folder=path.parent.name == "rejected")
+            return read_inbox_record(data, path, rejected_folder=path.parent.name == "rejected",
+                                     features=self.profile.feature_names)
         except BadRecord as exc:
             bad = BadFile(path, hashlib.sha256(data).hexdigest(), str(exc), exc.part)
             return self._when_settled(path, bad)

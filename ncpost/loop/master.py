@@ -108,14 +108,27 @@ def refusal(profile: Profile, copy: MasterCopy) -> str | None:
     """Why the rewriter refuses the master (at any offset), or None."""
     if copy.plan is not None:
         return None if copy.plan.refusal is None else copy.plan.refusal.one_line()
-    from ncpost.gcode import rewrite_lines
+    from ncpost.gcode import rewrite_feature_lines, rewrite_lines
 
     try:
-        for _ in rewrite_lines(copy.text(), Decimal(0), profile, source=str(copy.path)):
+        if profile.has_features:  # its markers too: a section for every program feature
+            lines = rewrite_feature_lines(copy.text(), dict.fromkeys(program_features(profile),
+                                                                     Decimal(0)),
+                                          profile, source=str(copy.path))
+        else:
+            lines = rewrite_lines(copy.text(), Decimal(0), profile, source=str(copy.path))
+        for _ in lines:
             pass
     except BadInput as exc:
         return exc.one_line()
     return None
+
+
+def program_features(profile: Profile) -> tuple[str, ...]:
+    """The features whose output is the program: each has a section of the master."""
+    from ncpost.outputs import OutputKind
+
+    return tuple(f.name for f in profile.features if f.output.kind == OutputKind.PROGRAM)
 
 
 def _identity(st: os.stat_result) -> tuple[int, ...]:
@@ -190,6 +203,9 @@ class MasterWatch:
 
     def _plan_of(self, profile: Profile, copy: MasterCopy) -> Plan | None:
         from ncpost.gcode.plan import build_plan
+
+        if profile.has_features:  # sections: streamed (rewrite_feature_lines) every time
+            return None
 
         key = (copy.sha256, profile.nc.model_dump_json(), profile.process.unit, str(self.path))
         if key != self._plan_key:

@@ -55,6 +55,7 @@ class Record:
     measured_at: str | None
     raw: str | None
     rejected: str | None  # why the listener rejected it; None for an accepted reading
+    feature: str = "main"  # the part's feature it is of (the profile's first by default)
 
     @property
     def name(self) -> str:
@@ -62,7 +63,7 @@ class Record:
 
     def reading(self, status: ReadingStatus, reason: str | None = None) -> Reading:
         return Reading(self.name, self.sha256, self.part, self.dimension, status,
-                       reason, self.unit, self.gauge, self.measured_at, self.raw)
+                       reason, self.unit, self.gauge, self.measured_at, self.raw, self.feature)
 
     def refusal(self, profile: Profile) -> str | None:
         """Why it must not reach the law: the listener's rejection, or implausible here
@@ -70,13 +71,15 @@ class Record:
         if self.rejected is not None:
             return self.rejected
         assert self.dimension is not None and self.unit is not None
-        return implausible(self.dimension, self.unit, profile)
+        return implausible(self.dimension, self.unit, profile.for_feature(self.feature))
 
 
-def read_inbox_record(data: bytes, path: Path, *, rejected_folder: bool = False) -> Record:
-    """A record (docs/interface.md 3.1), read strictly by the gauge's parser; exact decimals."""
+def read_inbox_record(data: bytes, path: Path, *, rejected_folder: bool = False,
+                      features: tuple[str, ...] = ("main",)) -> Record:
+    """A record (docs/interface.md 3.1), read strictly by the gauge's parser; exact decimals.
+    `features`: the profile's; a record for another is a bad record."""
     try:
-        found = parse_gauge_record(data.decode("utf-8"), shown(path))
+        found = parse_gauge_record(data.decode("utf-8"), shown(path), features)
     except UnicodeDecodeError as exc:
         raise BadRecord(f"not UTF-8 text: {exc}") from None
     except RecordFileError as exc:
@@ -84,6 +87,7 @@ def read_inbox_record(data: bytes, path: Path, *, rejected_folder: bool = False)
     rejected = found.rejected
     if rejected_folder and rejected is None:
         rejected = "rejected: kept in rejected/ by the listener"
+    assert found.feature is not None
     return Record(path, hashlib.sha256(data).hexdigest(), found.part, found.dimension,
                   found.unit, found.gauge, format_timestamp(found.measured_at), found.raw,
-                  rejected)
+                  rejected, found.feature)

@@ -33,7 +33,7 @@ from ncpost.loop.alarms import AlarmKind, clear_alarms, raise_alarm, sync_alarm_
 from ncpost.loop.archive import ARCHIVE, Archive
 from ncpost.loop.config import ServiceConfig
 from ncpost.loop.decide import Decider, Outcome, Policy, applied_for, committed_law_state
-from ncpost.loop.drop import Body, Dropper, drop_program
+from ncpost.loop.drop import Body, Dropper, drop_program, feature_rows
 from ncpost.loop.event_intake import EventFile
 from ncpost.loop.events import DecisionMade, Event, EventApplied
 from ncpost.loop.history import CONFIRMED_PART, StoreHistory
@@ -99,9 +99,13 @@ class Service:
                 self.store.close()
             self._lock_file.close()
             raise
-        self.history = StoreHistory(self.store)
-        self.decider = Decider(Policy.of(self.profile, config.state,
-                                         can_remeasure=remeasure is not None))
+        # one decision core and one history per feature; the first's for what has no feature
+        policy = Policy.of(self.profile, config.state, can_remeasure=remeasure is not None)
+        self.features = self.profile.feature_names
+        self.histories = {name: StoreHistory(self.store, name) for name in self.features}
+        self.deciders = {name: Decider(policy, name) for name in self.features}
+        self.history = self.histories[self.features[0]]
+        self.decider = self.deciders[self.features[0]]
         # the master as it may be used; its rewrite worked out once per content
         self.master = MasterWatch(config.master, self.profile.service.master_settle)
         self.archive = Archive(config.state, config.inbox, log)
@@ -182,22 +186,26 @@ class Service:
             return
         self.log("record", record=record.path.name, part=record.part,
                  dimension=None if record.dimension is None else str(record.dimension))
+        feature = record.feature
+        decider = self.deciders[feature]
         why = record.refusal(self.profile)
         if why is not None:
-            self.commit(self.decider.rejected(record.path.name, record.part, why), record)
+            self.commit(decider.rejected(record.path.name, record.part, why), record)
             return
         assert record.part is not None and record.dimension is not None
-        if self.decider.pending_other(self.history, record.part):
-            self._settle_pending(ask=False)
+        if decider.pending_other(self.histories[feature], record.part):
+            self._settle_pending(ask=False, feature=feature)
         self._decide(record)
 
     def _decide(self, record: Record) -> None:
         assert record.part is not None and record.dimension is not None
-        outcome = self.decider.reading(self.history, self.law_state(), record.path.name,
-                                       record.part, record.dimension)
+        feature = record.feature
+        outcome = self.deciders[feature].reading(
+            self.histories[feature], self.law_state(feature), record.path.name, record.part,
+            record.dimension)
         self.commit(outcome, record)
         if outcome.remeasure is not None:
-            self._ask_remeasure(outcome.remeasure)
+            self._ask_remeasure(outcome.remeasure, feature)
 
     # --- the one transaction ------------------------------------------------------------------
     def transaction(self, body: Body) -> None:
@@ -217,11 +225,12 @@ class Service:
             else:
                 assert record is not None and outcome.status is not None
                 reading_id = self.store.add_reading(_reading(record, outcome))
+            feature = outcome.rows[0].feature if outcome.rows else None
             events: list[Event] = [*outcome.events,
-                                   *clear_alarms(self.store, outcome.cleared)]
+                                   *clear_alarms(self.store, outcome.cleared, feature)]
             for row in outcome.rows:
                 events.append(DecisionMade(self.store.add_decision(reading_id, row),
-                                           reading_id, row, self.decider.feature))
+                                           reading_id, row, row.feature))
             for alarm in outcome.raised:
                 events += raise_alarm(self.store, alarm)
             return events
@@ -234,17 +243,21 @@ class Service:
             self.archive.keep(record.path, outcome.status)
 
     # --- law state and pairing ----------------------------------------------------------------
-    def law_state(self) -> dict[str, Any]:
-        """The law as committed (a failed transaction changes nothing)."""
-        return committed_law_state(self.history, make_law(self.profile).state())
+    def law_state(self, feature: str | None = None) -> dict[str, Any]:
+        """The law of `feature` (default: the first) as committed (a failed transaction
+        changes nothing)."""
+        name = feature or self.features[0]
+        return committed_law_state(self.histories[name],
+                                   make_law(self.profile.for_feature(name)).state())
 
-    def law(self) -> Law:
+    def law(self, feature: str | None = None) -> Law:
         """A fresh copy from the committed state."""
-        return law_from_state(self.law_state())
+        return law_from_state(self.law_state(feature))
 
-    def applied_for(self, part: int) -> float:
+    def applied_for(self, part: int, feature: str | None = None) -> float:
         """The compensation `part` was ground with (ncpost.loop.decide.applied_for)."""
-        return applied_for(self.history, part, self.profile.process.queue)
+        return applied_for(self.histories[feature or self.features[0]], part,
+                           self.profile.process.queue)
 
     def _note_config(self) -> None:
         """The profile's law and queue at the first start; a later start with others says so."""
@@ -278,18 +291,25 @@ class Service:
             self.archive.keep(item.path, "event")
             return
         event = item.event
-        plan = self.decider.event(self.history, self.law_state(), event.kind, event.part)
+        # with features: the feature it names (else the first; NOT yet every feature)
+        feature = event.feature if event.feature in self.deciders else self.features[0]
+        plan = self.deciders[feature].event(self.histories[feature], self.law_state(feature),
+                                            event.kind, event.part)
         program = sha = None
         if plan.program_row is not None:
             try:
+                row = plan.program_row
+                rows = feature_rows(self.store, self.profile, row) \
+                    if self.profile.has_features else None
                 program, sha = drop_program(self.profile, self.master.copy(self.profile),
-                                            self.config.jobs, plan.program_row,
-                                            plan.law_state["law"])
+                                            self.config.jobs, row, plan.law_state["law"], rows)
             except (MasterRefused, MasterUnsettled, OSError) as exc:
                 # the next decision drops the law's program as usual; nothing is lost
                 self.log("event_drop_failed", part=plan.part, detail=str(exc))
         stored = NewEvent(item.path.name, item.sha256, event.kind.value, plan.part,
-                          event.feature, event.to_dict()["at"], plan.compensation_next,
+                          event.feature if event.feature is not None or not
+                          self.profile.has_features else feature,
+                          event.to_dict()["at"], plan.compensation_next,
                           plan.law_state, program, sha)
 
         def body() -> list[Event]:
@@ -308,36 +328,45 @@ class Service:
         for reading in self.store.unconfirmed(part):
             path = self.archive.unconfirmed / reading.record
             record = Record(path, reading.sha256, reading.part, reading.dimension, reading.unit,
-                            reading.gauge, reading.measured_at, reading.raw, None)
+                            reading.gauge, reading.measured_at, reading.raw, None,
+                            reading.feature or self.features[0])
             self.log("record_confirmed", record=reading.record, part=reading.part)
             self._decide(record)
         with self.store.transaction():
             self.store.delete_meta(CONFIRMED_PART)
 
     # --- re-measures --------------------------------------------------------------------------
-    def _ask_remeasure(self, part: int) -> None:
+    def _ask_remeasure(self, part: int, feature: str | None = None) -> None:
         assert self.remeasure is not None
         timeout = self.profile.service.remeasure_timeout
-        self.log("remeasure_request", part=part, timeout=timeout)
-        path = self.remeasure(part, timeout)
+        name = feature or self.features[0]
+        if self.profile.has_features:  # the gauge reads that feature again
+            self.log("remeasure_request", part=part, timeout=timeout, feature=name)
+            path = self.remeasure(part, timeout, name)  # type: ignore[call-arg]
+        else:
+            self.log("remeasure_request", part=part, timeout=timeout)
+            path = self.remeasure(part, timeout)
         if path is not None and path.exists():
             item = self.intake.load(path)
             if item is not None:
                 self._handle(item)
                 return
-        self._settle_pending(ask=False)
+        self._settle_pending(ask=False, feature=name)
 
-    def _settle_pending(self, *, ask: bool) -> None:
-        """A re-measure that never came: ask again (at start), or decide on the first reading."""
-        pending = self.store.latest_decision()
-        if pending is None or pending.final:
-            return
-        if ask and self.remeasure is not None:
-            self._ask_remeasure(pending.part)
-            return
-        outcome = self.decider.no_remeasure(self.history, self.law_state())
-        if outcome is not None:
-            self.commit(outcome)
+    def _settle_pending(self, *, ask: bool, feature: str | None = None) -> None:
+        """A re-measure that never came: ask again (at start), or decide on the first reading
+        (of `feature`; None: of every feature)."""
+        for name in [feature] if feature is not None else self.features:
+            pending = self.store.latest_decision(feature=name)
+            if pending is None or pending.final:
+                continue
+            if ask and self.remeasure is not None:
+                self._ask_remeasure(pending.part, name)
+                continue
+            outcome = self.deciders[name].no_remeasure(self.histories[name],
+                                                       self.law_state(name))
+            if outcome is not None:
+                self.commit(outcome)
 
     # --- start-up -----------------------------------------------------------------------------
     def _check_state(self) -> None:

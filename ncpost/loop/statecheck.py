@@ -29,7 +29,8 @@ from ncpost.loop.alarms import AlarmKind
 from ncpost.loop.store import DB_NAME, Alarm, Store, now
 
 _HEADER = re.compile(rb"NCPOST PART=(\d{1,18}) COM=([-+]?\d{1,6}(?:\.\d{1,18})?) "
-                     rb"OFFSET=([-+]?\d{1,6}(?:\.\d{1,18})?) LAW=([A-Za-z0-9_.+-]{1,40})")
+                     rb"OFFSET=([-+]?\d{1,6}(?:\.\d{1,18})?) LAW=([A-Za-z0-9_.+-]{1,40})"
+                     rb"(?: FEATURE=([A-Za-z0-9_-]{1,32}))?")
 _HEAD_BYTES = 65536  # the header sits after the program start, in the first lines
 
 
@@ -42,6 +43,12 @@ class JobProgram:
     part: int
     com: Decimal
     law: str
+    # with features: each feature's COM from its own header line, as text
+    coms: tuple[tuple[str, str], ...] = ()
+
+    def com_of(self, feature: str) -> Decimal:
+        """The COM of `feature`'s header line (the first line's without features)."""
+        return next((Decimal(c) for name, c in self.coms if name == feature), self.com)
 
 
 @dataclass(frozen=True)
@@ -79,11 +86,15 @@ def job_program(path: Path) -> JobProgram | None:
         data = path.read_bytes()
     except (FileNotFoundError, IsADirectoryError):
         return None
-    found = _HEADER.search(data[:_HEAD_BYTES])
-    if found is None:
+    lines = list(_HEADER.finditer(data[:_HEAD_BYTES]))
+    if not lines:
         return None
-    part, com, _offset, law = (g.decode("ascii") for g in found.groups())
-    return JobProgram(str(path), hashlib.sha256(data).hexdigest(), int(part), Decimal(com), law)
+    part, com, _offset, law, _feature = (g.decode("ascii") if g else g
+                                         for g in lines[0].groups())
+    coms = tuple((m.group(5).decode("ascii"), m.group(2).decode("ascii")) for m in lines
+                 if m.group(5) and m.group(1) == lines[0].group(1))
+    return JobProgram(str(path), hashlib.sha256(data).hexdigest(), int(part), Decimal(com), law,
+                      coms)
 
 
 def baseline(store: Store) -> Baseline | None:
@@ -105,7 +116,8 @@ def disagreement(store: Store, program: JobProgram, queue: int) -> str | None:
     for d in candidates:
         if d.program_sha256 == program.sha256:
             return None
-        if d.part + 1 + queue == program.part and _same(d.compensation_next, program.com):
+        if d.part + 1 + queue == program.part and _same(d.compensation_next,
+                                                        program.com_of(d.feature)):
             return None
     if (base is not None and base.part == program.part and _same(base.com, program.com)
             and base.covers(dropped.id if dropped else None)):

@@ -504,8 +504,10 @@ class Store:
     def reading_reasons(self, first: int, last: int, *,
                         feature: str | None = None) -> dict[int, str]:
         """What became of the readings of parts `first`..`last`: "<status>: <reason>" of each
-        part's newest stored reading; parts with none are left out."""
-        where, args = _of(feature)
+        part's newest stored reading; parts with none are left out. Of `feature`: its readings
+        and those of no feature (a bad record may have been its reading)."""
+        where = "" if feature is None else " AND (feature = ? OR feature IS NULL)"
+        args = () if feature is None else (feature,)
         rows = self.db.execute("SELECT part, status, reason FROM readings WHERE part BETWEEN ? "
                                f"AND ?{where} ORDER BY id", (first, last, *args)).fetchall()
         return {part: f"{status}: {reason}" if reason else status for part, status, reason in rows}
@@ -544,6 +546,11 @@ class Store:
             " dropped_at=CASE WHEN ?='dropped' THEN ? ELSE dropped_at END WHERE id=?",
             (status, program, sha256, in_force, status, now(), decision_id),
         )
+
+    def set_in_force(self, decision_id: int, in_force: float) -> None:
+        """Inside a transaction: a program carrying this decision's compensation is in force
+        (with features, another feature's program carries it too)."""
+        self.db.execute("UPDATE decisions SET in_force=? WHERE id=?", (in_force, decision_id))
 
     def supersede_pending(self, before_id: int) -> None:
         """Older programs never dropped are not dropped later: only the newest decision counts."""
@@ -651,12 +658,15 @@ class Store:
                               (kind, *args)).fetchone()
         return _alarm(row) if row else None
 
-    def clear(self, kind: str) -> list[int]:
-        """Inside a transaction: the condition behind alarms of this kind went away."""
+    def clear(self, kind: str, *, feature: str | None = None) -> list[int]:
+        """Inside a transaction: the condition behind alarms of this kind went away (given a
+        feature: its alarms and the machine's, never another feature's)."""
+        where = "" if feature is None else " AND (feature = ? OR feature IS NULL)"
+        args = () if feature is None else (feature,)
         ids = [r[0] for r in self.db.execute(
-            "SELECT id FROM alarms WHERE kind=? AND cleared_at IS NULL", (kind,))]
-        self.db.execute("UPDATE alarms SET cleared_at=? WHERE kind=? AND cleared_at IS NULL",
-                        (now(), kind))
+            f"SELECT id FROM alarms WHERE kind=? AND cleared_at IS NULL{where}", (kind, *args))]
+        self.db.executemany("UPDATE alarms SET cleared_at=? WHERE id=?",
+                            [(now(), i) for i in ids])
         return ids
 
     def holding(self, *, feature: str | None = None) -> list[Alarm]:

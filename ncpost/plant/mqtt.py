@@ -103,8 +103,9 @@ class Outbox:
             if not rows or rows[0][1] in UNSETTLED:
                 return None
             row_id, _, obj = rows[0]
-            topic = f"ncpost/{self.machine}/{MAIN}/decision"
-            body = {**obj, "machine": self.machine, "feature": MAIN, "id": row_id}
+            feature = obj.get("feature") or MAIN
+            topic = f"ncpost/{self.machine}/{feature}/decision"
+            body = {**obj, "machine": self.machine, "feature": feature, "id": row_id}
             return Message(stream, row_id, topic, _payload(body))
         row = self.store.db.execute(
             "SELECT id, kind, part, message, stops, raised_at FROM alarms WHERE id > ? ORDER BY"
