@@ -238,6 +238,10 @@ class Service(_Section):
     # A part number more than this after the last decided part is not learned before an
     # operator confirms it (`ncpost state confirm-part`): one bad number would stop learning.
     max_part_jump: int = Field(100, ge=1)
+    # Several features: seconds after a part's first feature reading by which every feature's
+    # reading must have come; a feature still missing then is a part_missing alarm of that
+    # feature (its offset stays: nothing is guessed).
+    feature_timeout: float = Field(60.0, gt=0)
     # Alarm kinds that stop compensating (the program in force stays) until `ncpost resume`.
     hold_on: tuple[AlarmKind, ...] = (AlarmKind.OUT_OF_TOLERANCE, AlarmKind.COM_LIMIT)
 

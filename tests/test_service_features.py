@@ -84,13 +84,14 @@ def section_shifts(program: str) -> dict[str, set[Decimal]]:
 class Shop:
     """The service with a gauge that answers a re-measure with the part's true size."""
 
-    def __init__(self, root: Path) -> None:
+    def __init__(self, root: Path, clock=None) -> None:
         self.root = root
         self.truth: dict[tuple[int, str], Decimal] = {}
         self.asked: list[tuple[int, str]] = []
         config = resolve_config(load_profile(shaft_profile(root)))
         self.out = io.StringIO()
-        service = Service(config, EventLog(stream=self.out), remeasure=self.remeasure)
+        service = Service(config, EventLog(stream=self.out), remeasure=self.remeasure,
+                          **({} if clock is None else {"clock": clock}))
         service.watcher.start()
         self.intake = Intake(root, service, self.out)
 
@@ -163,3 +164,34 @@ def test_three_features_each_learned_on_its_own_one_held_the_others_moving(tmp_p
             r.compensation for r in expected.rows][1:]
         assert [d.action for d in finals[feature] if (feature, d.part) not in OUTLIER] == [
             r.action for r in expected.rows if (feature, r.part) not in OUTLIER]
+
+
+def test_a_part_is_complete_when_every_feature_came_or_the_missing_one_is_alarmed(
+        tmp_path: Path) -> None:
+    now = [1000.0]
+    shop = Shop(tmp_path, clock=lambda: now[0])
+    try:
+        for feature, value in (("od1", "20.0004"), ("od2", "25.0002"), ("od3", "30.0001")):
+            write_record(tmp_path / "inbox", f"1-{feature}.json", record(1, feature,
+                                                                         Decimal(value)))
+        for feature, value in (("od1", "20.0003"), ("od3", "30.0002")):  # od2 of part 2 lost
+            write_record(tmp_path / "inbox", f"2-{feature}.json", record(2, feature,
+                                                                         Decimal(value)))
+        shop.intake.run()
+        now[0] += 59.0  # service.feature_timeout is 60 s
+        shop.intake.run()
+        assert shop.intake.alarms("part_missing") == []
+        now[0] += 1.0
+        shop.intake.run()
+        with Store(tmp_path / "state", create=False) as store:
+            (alarm,) = [a for a in store.alarms() if a.kind == "part_missing"]
+            od2 = store.final_decisions(feature="od2")
+        assert (alarm.part, alarm.feature) == (2, "od2")
+        assert alarm.message == ("part 2: no reading of feature od2 within 60 s of the part's "
+                                 "first (service.feature_timeout); its offset stays")
+        assert [d.part for d in od2] == [1]  # nothing guessed for it
+        header = program_coms(shop.program())
+        assert header["od2"][1] == Decimal(repr(od2[-1].compensation_next))  # it stays
+        assert len(shop.intake.alarms("part_missing")) == 1  # once, not at every turn
+    finally:
+        shop.intake.close()

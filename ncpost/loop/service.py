@@ -117,6 +117,8 @@ class Service:
         self.publisher = Publisher([*default_sinks(log), *outputs, self.dropper], self.store,
                                    log, clock)
         self._blocked: Blocked | None = None  # the state folder takes no writes
+        # several features: part -> when (by `clock`) its first feature's reading was taken
+        self._incomplete: dict[int, float] = {}
         self.stop_signal: str | None = None  # set by a signal handler, logged by the loop
 
     # --- the loop ---------------------------------------------------------------------------
@@ -168,6 +170,28 @@ class Service:
                 return
         if self._blocked is not None:
             self._guarded(self._state_recovered)
+        if self.profile.has_features and self._blocked is None:
+            self._guarded(self._check_complete)
+
+    def _check_complete(self) -> None:
+        """A part is complete when every gauged feature has its reading; one still missing
+        `service.feature_timeout` s after the part's first is alarmed (`part_missing`, of that
+        feature), never guessed: its offset stays what it is."""
+        timeout = self.profile.service.feature_timeout
+        for part, since in sorted(self._incomplete.items()):
+            have = {r[0] for r in self.store.db.execute(
+                "SELECT DISTINCT feature FROM readings WHERE part = ?", (part,))}
+            missing = [f for f in self.profile.gauge_order if f not in have]
+            if not missing:
+                del self._incomplete[part]
+            elif self.clock() - since >= timeout:
+                del self._incomplete[part]
+                alarms = [self.deciders[f].policy.alarm(
+                    AlarmKind.PART_MISSING, f"part {part}: no reading of feature {f} within "
+                    f"{timeout:g} s of the part's first (service.feature_timeout); its offset "
+                    "stays", part, f) for f in missing]
+                self.transaction(lambda alarms=alarms: [e for a in alarms
+                                                         for e in raise_alarm(self.store, a)])
 
     def _handle(self, item: Item) -> None:
         """One input: decided by the core, committed, archived; a re-measure asked for."""
@@ -200,6 +224,8 @@ class Service:
     def _decide(self, record: Record) -> None:
         assert record.part is not None and record.dimension is not None
         feature = record.feature
+        if self.profile.has_features:
+            self._incomplete.setdefault(record.part, self.clock())
         outcome = self.deciders[feature].reading(
             self.histories[feature], self.law_state(feature), record.path.name, record.part,
             record.dimension)
