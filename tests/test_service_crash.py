@@ -6,13 +6,13 @@ from __future__ import annotations
 
 import random
 import sqlite3
-import time
 from decimal import Decimal
 from pathlib import Path
 
 import pytest
 from support.service import (
     Serve,
+    feed_killing,
     history,
     record_text,
     rejected_text,
@@ -99,23 +99,9 @@ def _feed(root: Path, serve: Serve, pending: list, kill_seed: int | None) -> dic
         for item in pending:
             put(root, item)
     else:
-        rng = random.Random(kill_seed)
-        kills = 0
-        while pending or kills < MIN_KILLS:
-            serve.start(wait=rng.random() < 0.8)  # sometimes killed while starting up
-            for _ in range(rng.randint(1, 12)):
-                if pending:
-                    put(root, pending.pop(0))
-                    time.sleep(rng.random() * 0.004)
-            time.sleep(rng.random() * 0.05)
-            serve.kill()
-            kills += 1
-            if pending and rng.random() < 0.4:  # records arriving while the service is down
-                for _ in range(rng.randint(1, 6)):
-                    if pending:
-                        put(root, pending.pop(0))
+        kills = feed_killing(serve, pending, lambda item: put(root, item),
+                             random.Random(kill_seed), MIN_KILLS)
         assert kills >= MIN_KILLS
-        serve.start()
     wait_until(lambda: inbox_empty(root), timeout=60, what="every record processed")
     assert serve.stop() == 0
     return outcome(root)

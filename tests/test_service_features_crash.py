@@ -7,12 +7,11 @@ from __future__ import annotations
 import json
 import random
 import sqlite3
-import time
 from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from support.service import Serve, history, wait_until
+from support.service import Serve, feed_killing, history, wait_until
 from test_service_features import record, shaft_profile
 
 FEATURES = {"od1": 20.0, "od2": 25.0, "od3": 30.0}
@@ -65,18 +64,8 @@ def run(root: Path, items: list[tuple[str, str]], kill_seed: int | None) -> tupl
             for item in pending:
                 put(root, item)
         else:
-            rng = random.Random(kill_seed)
-            kills = 0
-            while pending or kills < MIN_KILLS:
-                serve.start(wait=rng.random() < 0.8)
-                for _ in range(rng.randint(1, 10)):
-                    if pending:
-                        put(root, pending.pop(0))
-                        time.sleep(rng.random() * 0.004)
-                time.sleep(rng.random() * 0.05)
-                serve.kill()
-                kills += 1
-            serve.start()
+            feed_killing(serve, pending, lambda item: put(root, item), random.Random(kill_seed),
+                         MIN_KILLS)
         wait_until(lambda: not list((root / "inbox").glob("*.json")), timeout=60,
                    what="every record processed")
         assert serve.stop() == 0

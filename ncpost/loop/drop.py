@@ -55,14 +55,17 @@ def feature_rows(store: Store, profile: Profile, decision: DecisionRow
 def feature_program(profile: Profile, master: MasterCopy, next_part: int,
                     rows: Mapping[str, DecisionRow | None]) -> Iterator[bytes]:
     """A master with feature sections: each section's X by its feature's offset, one header
-    line per feature (`... FEATURE=<name>`), streamed in chunks."""
+    line per feature (`... FEATURE=<name>`), streamed in chunks. Each line's PART is the part
+    its feature's compensation is for (its decided part + 1 + queue; `next_part` for a feature
+    not decided yet), so a machine sees which features' decisions a program holds."""
     headers, offsets = [], {}
+    queue = profile.process.queue
     for name, row in rows.items():
+        part = next_part if row is None else row.part + 1 + queue
         law = row.law_state["law"] if row is not None else profile.feature_named(name).law.name
         com = dec(row.compensation_next) if row is not None else Decimal(0)
         offsets[name] = row.offset_next if row is not None else Decimal(0)
-        headers.append(header_comment(profile.nc.dialect, next_part, com, offsets[name], law,
-                                      name))
+        headers.append(header_comment(profile.nc.dialect, part, com, offsets[name], law, name))
     yield from _chunks(rewrite_feature_lines(master.text(), offsets, profile,
                                              source=str(master.path), headers=headers))
 

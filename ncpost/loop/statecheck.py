@@ -43,12 +43,13 @@ class JobProgram:
     part: int
     com: Decimal
     law: str
-    # with features: each feature's COM from its own header line, as text
-    coms: tuple[tuple[str, str], ...] = ()
+    # with features: each feature's PART and COM from its own header line (COM as text)
+    coms: tuple[tuple[str, int, str], ...] = ()
 
-    def com_of(self, feature: str) -> Decimal:
-        """The COM of `feature`'s header line (the first line's without features)."""
-        return next((Decimal(c) for name, c in self.coms if name == feature), self.com)
+    def of(self, feature: str) -> tuple[int, Decimal]:
+        """PART and COM of `feature`'s header line (the first line's without features)."""
+        return next(((p, Decimal(c)) for name, p, c in self.coms if name == feature),
+                    (self.part, self.com))
 
 
 @dataclass(frozen=True)
@@ -91,8 +92,8 @@ def job_program(path: Path) -> JobProgram | None:
         return None
     part, com, _offset, law, _feature = (g.decode("ascii") if g else g
                                          for g in lines[0].groups())
-    coms = tuple((m.group(5).decode("ascii"), m.group(2).decode("ascii")) for m in lines
-                 if m.group(5) and m.group(1) == lines[0].group(1))
+    coms = tuple((m.group(5).decode("ascii"), int(m.group(1)), m.group(2).decode("ascii"))
+                 for m in lines if m.group(5))
     return JobProgram(str(path), hashlib.sha256(data).hexdigest(), int(part), Decimal(com), law,
                       coms)
 
@@ -116,8 +117,8 @@ def disagreement(store: Store, program: JobProgram, queue: int) -> str | None:
     for d in candidates:
         if d.program_sha256 == program.sha256:
             return None
-        if d.part + 1 + queue == program.part and _same(d.compensation_next,
-                                                        program.com_of(d.feature)):
+        part, com = program.of(d.feature)
+        if d.part + 1 + queue == part and _same(d.compensation_next, com):
             return None
     if (base is not None and base.part == program.part and _same(base.com, program.com)
             and base.covers(dropped.id if dropped else None)):

@@ -41,6 +41,29 @@ def with_noise(series: Series, sigma: float, seed: int) -> Series:
     return replace(series, dimension=dims)
 
 
+FEATURE_HEADER = re.compile(r"NCPOST PART=(\d+) COM=\S+ OFFSET=(\S+) LAW=\S+ FEATURE=([\w-]+)")
+
+
+def feature_shifts(master_text: str, program_text: str, profile: Profile
+                   ) -> dict[str, tuple[int, Decimal]]:
+    """Per feature, the part its header line is for and its section's X shift, as a control
+    would see them: the header says the shifts, and the program must be exactly the master
+    with those shifts (BadInput otherwise), so the text, not the header, decides."""
+    from ncpost.gcode import rewrite_feature_lines
+
+    lines = program_text.splitlines()
+    headers = [line for line in lines if FEATURE_HEADER.search(line)]
+    found = {m[3]: (int(m[1]), Decimal(m[2]))
+             for m in (FEATURE_HEADER.search(line) for line in headers) if m}
+    offsets = {name: shift for name, (_, shift) in found.items()}
+    again = "".join(rewrite_feature_lines(master_text.splitlines(keepends=True), offsets,
+                                          profile, source="<master>", headers=headers))
+    if again != program_text:
+        raise BadInput("differs from its master in more than each section's X shift",
+                       source="<program>")
+    return found
+
+
 def program_part(text: str) -> int | None:
     """The part number a dropped program was made for, from its NCPOST header comment."""
     found = HEADER_PART.search(text[:4096])

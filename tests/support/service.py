@@ -244,6 +244,29 @@ class Serve:
             self.kill()
 
 
+def feed_killing(serve: Serve, pending: list[Any], put: Callable[[Any], None],
+                 rng: random.Random, min_kills: int) -> int:
+    """Start `serve`, `put` a few items, SIGKILL it at a random moment, again and again until
+    every item is in and it was killed at least `min_kills` times (sometimes while starting
+    up; items arrive while it is down too); then start it once more. Returns the kills."""
+    kills = 0
+    while pending or kills < min_kills:
+        serve.start(wait=rng.random() < 0.8)  # sometimes killed while starting up
+        for _ in range(rng.randint(1, 12)):
+            if pending:
+                put(pending.pop(0))
+                time.sleep(rng.random() * 0.004)
+        time.sleep(rng.random() * 0.05)
+        serve.kill()
+        kills += 1
+        if pending and rng.random() < 0.4:  # records arriving while the service is down
+            for _ in range(rng.randint(1, 6)):
+                if pending:
+                    put(pending.pop(0))
+    serve.start()
+    return kills
+
+
 def ncpost(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "ncpost", *args], capture_output=True,
                           text=True, cwd=cwd, timeout=60)
@@ -386,6 +409,7 @@ def start_intake(root: Path, clock: Callable[[], float] = time.monotonic,
 
 
 __all__ = ["HEADER", "MASTER", "X_WORD", "Ground", "InProcessService", "Intake", "Missing",
-           "Serve", "emulated_gauge", "grind", "history", "ncpost", "program_header",
+           "Serve", "emulated_gauge", "feed_killing", "grind", "history", "ncpost",
+           "program_header",
            "record_text", "rejected_text", "start_intake", "uncompensated", "wait_until",
            "write_profile", "write_record", "write_series", "x_values"]
