@@ -739,12 +739,16 @@ def demo(
     if as_json:
         typer.echo(json.dumps(result.to_dict()))
         return
-    table = Table(title=rich_text(f"{result.scenario}: law {result.law}, {len(run.series)} parts"))
-    for column in ("", "without compensation", "with compensation"):
-        table.add_column(column)
-    for row in summary_table(result, paper=scenario == "table2" and parts is None):
-        table.add_row(*row)
-    console.print(table)
+    shown = result.features or {"": result}  # one table per feature
+    for name, one in shown.items():
+        named = f" {name}" if name else ""
+        title = f"{one.scenario}{named}: law {one.law}, {len(run.series)} parts"
+        table = Table(title=rich_text(title))
+        for column in ("", "without compensation", "with compensation"):
+            table.add_column(column)
+        for row in summary_table(one, paper=scenario == "table2" and parts is None):
+            table.add_row(*row)
+        console.print(table)
     if result.seconds_per_part is not None:
         console.print(f"LinuxCNC: {result.seconds_per_part:.1f} s per part (one program run)")
     console.print(f"run chart: {rich_text(result.chart)}")

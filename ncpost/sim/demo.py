@@ -24,13 +24,14 @@ import time
 import tomllib
 from collections import deque
 from collections.abc import Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from datetime import UTC, datetime
 from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
 from ncpost.errors import BadInput
+from ncpost.laws.base import dec
 from ncpost.process_events import EventKind, ProcessEvent, write_event
 from ncpost.profile import (
     DEFAULT_PROFILE_NAME,
@@ -43,13 +44,20 @@ from ncpost.profile import (
 from ncpost.sim.capability import Capability, capability
 from ncpost.sim.grinder import SimulatedGrinder, program_part
 from ncpost.sim.report import write_report
-from ncpost.sim.series import load_series, write_series
+from ncpost.sim.series import (
+    load_feature_series,
+    load_series,
+    series_features,
+    write_feature_series,
+    write_series,
+)
 
 DATA = Path(__file__).resolve().parent.parent / "data"
 CYCLE_SECONDS = 0.15  # one simulated grinding cycle at --speed 1
 UNCOMPENSATED_FILE = "uncompensated.csv"  # sidecar in the state folder that `report` draws
 # the profile each control's demo runs: the same process, the program in the control's dialect
 CONTROL_PROFILES = {"simulated": DEFAULT_PROFILE_NAME, "linuxcnc": "insert_grinder_linuxcnc"}
+FEATURES_PROFILE = "stepped_shaft_fanuc"  # a scenario of several features: its machine
 
 
 def scenario_path(name: str) -> Path:
@@ -57,13 +65,14 @@ def scenario_path(name: str) -> Path:
     path = Path(name)
     if path.suffix == ".csv" and path.exists():
         return path
-    for folder in (DATA / "scenarios", DATA):
+    for folder in (DATA / "scenarios", DATA / "feature_scenarios", DATA):
         candidate = folder / f"{name}.csv"
         if candidate.exists():
             return candidate
     if name == "table2":
         return DATA / "table2_baseline.csv"
-    known = sorted({p.stem for p in (DATA / "scenarios").glob("*.csv")} | {"table2"})
+    known = sorted({p.stem for p in (DATA / "scenarios").glob("*.csv")} | {"table2"}
+                   | {p.stem for p in (DATA / "feature_scenarios").glob("*.csv")})
     raise BadInput(f"unknown scenario '{name}' (known: {', '.join(known)})", key="--scenario")
 
 
@@ -81,14 +90,21 @@ def dump_toml(data: dict[str, Any]) -> str:
     """Enough TOML for a profile: tables of scalars and arrays of scalars, nested."""
     lines: list[str] = []
 
-    def table(prefix: str, body: dict[str, Any]) -> None:
-        scalars = {k: v for k, v in body.items() if not isinstance(v, dict)}
+    def tables(value: Any) -> bool:  # an array of tables ([[feature]])
+        return isinstance(value, list) and bool(value) and all(isinstance(v, dict) for v in value)
+
+    def table(prefix: str, body: dict[str, Any], array: bool = False) -> None:
+        scalars = {k: v for k, v in body.items() if not isinstance(v, dict) and not tables(v)}
         if prefix:
-            lines.append(f"[{prefix}]")
+            lines.append(f"[[{prefix}]]" if array else f"[{prefix}]")
         lines.extend(f"{k} = {_toml_value(v)}" for k, v in scalars.items() if v is not None)
         for key, sub in body.items():
+            name = f"{prefix}.{key}" if prefix else key
             if isinstance(sub, dict):
-                table(f"{prefix}.{key}" if prefix else key, sub)
+                table(name, sub)
+            elif tables(sub):
+                for item in sub:
+                    table(name, item, array=True)
 
     table("", data)
     return "\n".join(lines) + "\n"
@@ -109,6 +125,8 @@ class DemoResult:
     remeasured: tuple[int, ...] = ()  # parts the law had the gauge read again
     control: str = "simulated"  # or "linuxcnc": each part ground by a headless LinuxCNC
     seconds_per_part: float | None = None  # LinuxCNC: mean wall time of one program run
+    # a scenario of several features: each feature's own result (this one is the first's)
+    features: dict[str, DemoResult] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -119,6 +137,8 @@ class DemoResult:
             "max_abs_error_after_first": self.max_error_after_first,
             "remeasured": list(self.remeasured),
             "control": self.control, "seconds_per_part": self.seconds_per_part,
+            **({"features": {name: r.to_dict() for name, r in self.features.items()}}
+               if self.features else {}),
         }
 
 
@@ -153,7 +173,15 @@ class Demo:
         from ncpost.sim.bench import plant_of
 
         self.series_path = scenario_path(scenario)
-        series = load_series(self.series_path)
+        names = series_features(self.series_path.read_text(encoding="utf-8"),
+                                str(self.series_path))
+        # a scenario of several features: the stepped shaft, each feature its own law
+        self.features = load_feature_series(self.series_path) if names else {}
+        if self.features and control != "simulated":
+            raise BadInput("a scenario of several features runs on the simulated grinder",
+                           key="--control")
+        series = next(iter(self.features.values())) if self.features \
+            else load_series(self.series_path)
         # a scenario's plant (gain, parts in the queue) comes from its file name, as in the bench
         plant = plant_of(self.series_path)
         self.gain, self.queue = float(plant["gain"]), int(plant["queue"])
@@ -161,13 +189,14 @@ class Demo:
             if parts < 1:
                 raise BadInput("--parts must be >= 1", key="--parts")
             series = series.head(parts)
+            self.features = {name: s.head(parts) for name, s in self.features.items()}
         self.series = series
         self.scenario = scenario
         self.law = law
         self.cycle = CYCLE_SECONDS / speed
         self.noise, self.seed, self.keep, self.chart = noise, seed, keep, chart
         self.http = http  # the operator page of the demo's service, HOST:PORT
-        shipped = PROFILE_DIR / f"{CONTROL_PROFILES[self.control]}.toml"
+        shipped = PROFILE_DIR / f"{FEATURES_PROFILE if self.features else CONTROL_PROFILES[self.control]}.toml"  # noqa: E501
         data, shipped_master = self._profile_data(shipped)
         try:
             make_law(profile_from_dict(data, source=shipped))  # an unknown law stops here
@@ -189,9 +218,15 @@ class Demo:
     def _profile_data(self, shipped: Path) -> tuple[dict[str, Any], Path]:
         """The shipped profile changed for the demo, and the master it names."""
         data = tomllib.loads(shipped.read_text(encoding="utf-8"))
-        data["law"]["name"] = self.law
-        if self.law != "smtilc":
-            data["law"].pop("params", None)
+        if self.features:  # each feature's own law; the counter sends one line per trigger,
+            # a feature whose gauge misreads last: the one the counter still shows when the
+            # service asks to measure it again
+            order = sorted(self.features, key=lambda f: any(self.features[f].gauge_error))
+            data["gauge"].update(per_trigger="one-feature", feature_order=order)
+        else:
+            data["law"]["name"] = self.law
+            if self.law != "smtilc":
+                data["law"].pop("params", None)
         master = (shipped.parent / data["nc"]["master"]).resolve()
         data["nc"]["master"] = master.name
         data["gauge"]["mode"] = "free"  # the grinder triggers each reading, as the machine does
@@ -204,6 +239,8 @@ class Demo:
         from ncpost.gcode import program_filename
 
         program = self.folder / "jobs" / program_filename(self.profile)
+        if self.features:
+            return self._run_features(program, progress)
         grinder = SimulatedGrinder(self.profile, self.master, program, self.series,
                                    self.noise, self.seed, self.gain)
         with self._control(grinder, program) as machine:
@@ -295,6 +332,105 @@ class Demo:
             return result
         return replace(result, control=self.control,
                        seconds_per_part=sum(machine.seconds) / len(machine.seconds))
+
+    def _run_features(self, program: Path, progress: Any) -> DemoResult:
+        """Several features per part: each part's features ground with the program in the job
+        folder (each section's shift), their lines sent in the gauge's order, and the next part
+        only once every feature of this one is decided."""
+        from ncpost.gauge.emulator import Emulator, Part
+        from ncpost.sim.grinder import feature_shifts, with_noise
+
+        master_text = self.master.read_text(encoding="utf-8")
+        real = {name: with_noise(s, self.noise, self.seed + i)
+                for i, (name, s) in enumerate(self.features.items())}
+        write_feature_series(self.folder / "state" / UNCOMPENSATED_FILE, real)
+        order = self.profile.gauge_order
+        values: queue.Queue[Part] = queue.Queue()
+        stop = threading.Event()
+        emulator = Emulator(values, profile=self.profile, interval=0.0)
+        port = emulator.open()
+        gauge_thread = threading.Thread(target=emulator.run, args=(stop,), daemon=True)
+        gauge_thread.start()
+        log = open(self.folder / "state" / "serve.log", "w", encoding="utf-8")  # noqa: SIM115
+        service = subprocess.Popen(
+            [sys.executable, "-m", "ncpost", "serve", "--profile", str(self.profile_path),
+             "--port", port, *(["--http", self.http] if self.http else [])],
+            stdout=log, stderr=subprocess.STDOUT)
+        ground: dict[str, list[float]] = {name: [] for name in self.features}
+        try:
+            n = len(self.series)
+            for index in range(n):
+                part = index + 1
+                shifts = {name: Decimal(0) for name in self.features}
+                if part > 1:
+                    text = self._wait_features(program, part, service)
+                    shifts = {name: shift for name, (_, shift)
+                              in feature_shifts(master_text, text, self.profile).items()}
+                time.sleep(self.cycle)
+                for name in order:
+                    axis = dec(self.profile.feature_named(name).axis_per_dimension)
+                    size = dec(real[name].dimension[index]) + dec(self.gain) * shifts[name] / axis
+                    ground[name].append(float(size))
+                    values.put(Part.of(size, real[name].gauge_error[index]))
+                if progress is not None:
+                    progress(part, n)
+            self._wait_features(program, n + 1, service)
+        finally:
+            if service.poll() is None:
+                service.send_signal(signal.SIGTERM)
+                try:
+                    service.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    service.kill()
+            stop.set()
+            gauge_thread.join(timeout=5)
+            emulator.close()
+            log.close()
+        return self._feature_results(real, ground)
+
+    def _wait_features(self, program: Path, part: int, service: subprocess.Popen) -> str:
+        """The program once every feature's header line is for `part` or later."""
+        from ncpost.sim.grinder import FEATURE_HEADER
+
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            self._check_alive(service)
+            try:
+                text = program.read_text(encoding="utf-8")
+            except FileNotFoundError:
+                text = ""
+            parts = {name: int(part) for part, _, name in FEATURE_HEADER.findall(text[:8192])}
+            if set(parts) == set(self.features) and min(parts.values()) >= part:
+                return text
+            time.sleep(0.005)
+        raise TimeoutError(f"the service did not decide every feature of part {part - 1} "
+                           "in time")
+
+    def _feature_results(self, real: dict[str, Any], ground: dict[str, list[float]]
+                         ) -> DemoResult:
+        from ncpost.sim.report import runs_from_state
+
+        runs = runs_from_state(self.folder / "state", self.profile)
+        title = f"ncpost demo: {self.scenario}, {len(self.series)} parts"
+        runs = [replace(r, title=f"{title}: {r.feature}, law "
+                                 f"{self.profile.feature_named(r.feature).law.name}")
+                for r in runs]
+        write_report(runs, self.chart)
+        results = {}
+        for run in runs:
+            f = self.profile.feature_named(run.feature)
+            dims, made = real[run.feature].dimension, ground[run.feature]
+            after = None
+            if len(made) > 1:
+                after = (capability(dims[1:], f.desired, f.tolerance).max_abs_error,
+                         capability(made[1:], f.desired, f.tolerance).max_abs_error)
+            results[run.feature] = DemoResult(
+                capability(dims, f.desired, f.tolerance), capability(made, f.desired,
+                                                                     f.tolerance),
+                self.chart.resolve(), self.folder, f.law.name, self.scenario, self.gain,
+                self.queue, after, tuple(p for p, _ in run.remeasured))
+        first = next(iter(results.values()))
+        return replace(first, law="per feature", features=results)
 
     def _tell(self, kind: EventKind, part: int, service: subprocess.Popen) -> None:
         """An event record into the inbox, and wait until the service has applied it."""
