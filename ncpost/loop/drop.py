@@ -52,16 +52,17 @@ def feature_rows(store: Store, profile: Profile, decision: DecisionRow
             for name in program_features(profile)}
 
 
-def feature_program(profile: Profile, master: MasterCopy, next_part: int,
+def feature_program(profile: Profile, master: MasterCopy,
                     rows: Mapping[str, DecisionRow | None]) -> Iterator[bytes]:
     """A master with feature sections: each section's X by its feature's offset, one header
     line per feature (`... FEATURE=<name>`), streamed in chunks. Each line's PART is the part
-    its feature's compensation is for (its decided part + 1 + queue; `next_part` for a feature
-    not decided yet), so a machine sees which features' decisions a program holds."""
+    its feature's compensation is for (its decided part + 1 + queue; 1 for a feature not
+    decided yet: its compensation 0 is the first part's), so a machine sees which features'
+    decisions a program holds (and never takes one not decided yet for decided)."""
     headers, offsets = [], {}
     queue = profile.process.queue
     for name, row in rows.items():
-        part = next_part if row is None else row.part + 1 + queue
+        part = 1 if row is None else row.part + 1 + queue
         law = row.law_state["law"] if row is not None else profile.feature_named(name).law.name
         com = dec(row.compensation_next) if row is not None else Decimal(0)
         offsets[name] = row.offset_next if row is not None else Decimal(0)
@@ -92,7 +93,7 @@ def program_for(profile: Profile, master: MasterCopy, decision: DecisionRow,
     program feature's current decision (`feature_rows`)."""
     next_part = decision.part + 1 + profile.process.queue
     if profile.has_features:
-        yield from feature_program(profile, master, next_part,
+        yield from feature_program(profile, master,
                                    rows if rows is not None else {decision.feature: decision})
         return
     header = header_comment(profile.nc.dialect, next_part, dec(decision.compensation_next),

@@ -271,12 +271,12 @@ class Demo:
             grinder.shift_measure = machine.shift_of
             yield machine
 
-    def _run(self, grinder: SimulatedGrinder, program: Path, machine: Any,
-             progress: Any) -> DemoResult:
-        from ncpost.gauge.emulator import Emulator, Part
+    @contextlib.contextmanager
+    def _loop(self, values: queue.Queue[Any]) -> Iterator[subprocess.Popen]:
+        """The emulated counter on its pty sending `values`, and `ncpost serve` reading it;
+        both stopped on the way out, whatever happened."""
+        from ncpost.gauge.emulator import Emulator
 
-        values: queue.Queue[Part] = queue.Queue()
-        write_series(self.folder / "state" / UNCOMPENSATED_FILE, grinder.real)
         stop = threading.Event()
         emulator = Emulator(values, profile=self.profile, interval=0.0)
         port = emulator.open()
@@ -288,6 +288,26 @@ class Demo:
              "--port", port, *(["--http", self.http] if self.http else [])],
             stdout=log, stderr=subprocess.STDOUT)
         try:
+            yield service
+        finally:
+            if service.poll() is None:
+                service.send_signal(signal.SIGTERM)
+                try:
+                    service.wait(timeout=15)
+                except subprocess.TimeoutExpired:
+                    service.kill()
+            stop.set()
+            gauge_thread.join(timeout=5)
+            emulator.close()
+            log.close()
+
+    def _run(self, grinder: SimulatedGrinder, program: Path, machine: Any,
+             progress: Any) -> DemoResult:
+        from ncpost.gauge.emulator import Part
+
+        values: queue.Queue[Part] = queue.Queue()
+        write_series(self.folder / "state" / UNCOMPENSATED_FILE, grinder.real)
+        with self._loop(values) as service:
             n, q = len(self.series), self.queue
             in_queue: deque[Part] = deque()  # ground, not yet at the gauge
             ground: list[float] = []  # what each part really is, whatever the gauge read
@@ -316,17 +336,6 @@ class Demo:
                     self._wait_decided(program, part + q, service)
                 values.put(reading)
             self._wait_decided(program, n + 1 + q, service)
-        finally:
-            if service.poll() is None:
-                service.send_signal(signal.SIGTERM)
-                try:
-                    service.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    service.kill()
-            stop.set()
-            gauge_thread.join(timeout=5)
-            emulator.close()
-            log.close()
         result = self._result(ground)
         if machine is None:
             return result
@@ -337,7 +346,7 @@ class Demo:
         """Several features per part: each part's features ground with the program in the job
         folder (each section's shift), their lines sent in the gauge's order, and the next part
         only once every feature of this one is decided."""
-        from ncpost.gauge.emulator import Emulator, Part
+        from ncpost.gauge.emulator import Part
         from ncpost.sim.grinder import feature_shifts, with_noise
 
         master_text = self.master.read_text(encoding="utf-8")
@@ -346,18 +355,8 @@ class Demo:
         write_feature_series(self.folder / "state" / UNCOMPENSATED_FILE, real)
         order = self.profile.gauge_order
         values: queue.Queue[Part] = queue.Queue()
-        stop = threading.Event()
-        emulator = Emulator(values, profile=self.profile, interval=0.0)
-        port = emulator.open()
-        gauge_thread = threading.Thread(target=emulator.run, args=(stop,), daemon=True)
-        gauge_thread.start()
-        log = open(self.folder / "state" / "serve.log", "w", encoding="utf-8")  # noqa: SIM115
-        service = subprocess.Popen(
-            [sys.executable, "-m", "ncpost", "serve", "--profile", str(self.profile_path),
-             "--port", port, *(["--http", self.http] if self.http else [])],
-            stdout=log, stderr=subprocess.STDOUT)
         ground: dict[str, list[float]] = {name: [] for name in self.features}
-        try:
+        with self._loop(values) as service:
             n = len(self.series)
             for index in range(n):
                 part = index + 1
@@ -375,17 +374,6 @@ class Demo:
                 if progress is not None:
                     progress(part, n)
             self._wait_features(program, n + 1, service)
-        finally:
-            if service.poll() is None:
-                service.send_signal(signal.SIGTERM)
-                try:
-                    service.wait(timeout=15)
-                except subprocess.TimeoutExpired:
-                    service.kill()
-            stop.set()
-            gauge_thread.join(timeout=5)
-            emulator.close()
-            log.close()
         return self._feature_results(real, ground)
 
     def _wait_features(self, program: Path, part: int, service: subprocess.Popen) -> str:
