@@ -144,3 +144,17 @@ def test_report_has_one_capability_row_and_one_run_chart_per_feature(tmp_path: P
     png = tmp_path / "report.png"
     assert run_ncpost("report", "--state", tmp_path / "state", "-o", png).returncode == 0
     assert png_height(png.read_bytes()) == 3 * 600
+
+
+def test_export_has_one_characteristic_per_feature(tmp_path: Path) -> None:
+    three_feature_state(tmp_path / "state")
+    out = tmp_path / "readings.csv"
+    done = run_ncpost("export", "--state", tmp_path / "state", "--format", "csv", "-o", out)
+    assert done.returncode == 0, done.stderr
+    rows = out.read_text().splitlines()[1:]
+    assert sorted({row.split(",")[0] for row in rows}) == ["od1", "od2", "od3"]
+    dfq = tmp_path / "readings.dfq"
+    assert run_ncpost("export", "--state", tmp_path / "state", "-o", dfq).returncode == 0
+    text = dfq.read_text(encoding="latin-1")
+    assert re.findall(r"^K2002/\d+ (.*)$", text, re.M) == ["feature od1", "feature od2",
+                                                           "feature od3"]

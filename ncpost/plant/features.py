@@ -1,8 +1,8 @@
 """Features (characteristics) and their readings, as the store holds them.
 
-Today a machine has one feature, `main`: the profile's measured dimension. Every output (the
-Q-DAS export, MQTT topics, OPC UA objects) names features the same way, so a second feature
-later is a second entry here, not a change in each output.
+A machine has the profile's features (`[[feature]]`), or one, `main`: the profile's measured
+dimension. Every output (the Q-DAS export, MQTT topics, OPC UA objects) names features the same
+way.
 """
 
 from __future__ import annotations
@@ -32,10 +32,14 @@ class Feature:
 
 
 def features(profile: Profile) -> tuple[Feature, ...]:
-    p = profile.process
-    nominal, tolerance = dec(p.desired), dec(p.tolerance)
-    return (Feature(MAIN, "measured dimension", nominal, nominal - tolerance,
-                    nominal + tolerance, p.unit),)
+    """The profile's features (`[[feature]]`, or `main`), with their nominal and limits."""
+    found = []
+    for f in profile.features:
+        nominal, tolerance = dec(f.desired), dec(f.tolerance)
+        description = "measured dimension" if f.name == MAIN else f"feature {f.name}"
+        found.append(Feature(f.name, description, nominal, nominal - tolerance,
+                             nominal + tolerance, profile.process.unit))
+    return tuple(found)
 
 
 class Use(enum.IntEnum):
@@ -70,10 +74,11 @@ def readings(store: Store) -> list[FeatureReading]:
         " (SELECT COUNT(*) FROM decisions d WHERE d.reading_id = r.id AND d.seq IS NOT NULL),"
         " (SELECT d.reason FROM decisions d WHERE d.reading_id = r.id AND d.seq IS NULL"
         "  ORDER BY d.id LIMIT 1)"
+        " , COALESCE(r.feature, 'main')"
         " FROM readings r WHERE r.dimension IS NOT NULL AND r.part IS NOT NULL ORDER BY r.id"
     ).fetchall()
     found = []
-    for _, record, part, dimension, status, reason, stamp, finals, asked in rows:
+    for _, record, part, dimension, status, reason, stamp, finals, asked, feature in rows:
         if status == "rejected":
             use, why = Use.NOT_PLAUSIBLE, reason
         elif finals:
@@ -82,8 +87,8 @@ def readings(store: Store) -> list[FeatureReading]:
             use, why = Use.INVALID, f"re-measured: {asked}"
         else:
             use, why = Use.INVALID, f"{status}: {reason}" if reason else status
-        found.append(FeatureReading(MAIN, int(part), Decimal(dimension), use, _stamp(stamp),
-                                    record, why))
+        found.append(FeatureReading(feature, int(part), Decimal(dimension), use,
+                                    _stamp(stamp), record, why))
     return found
 
 
