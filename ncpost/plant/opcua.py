@@ -90,11 +90,13 @@ ALARM_VARS = (Var("ActiveCount", "UInt32", 0), Var("Active", "String", []),
 def feature_values(profile: Profile, store: Store) -> dict[str, dict[str, Any]]:
     """What the nodes show now, by object path ("Features/main", ".../Correction", "Alarms")."""
     out: dict[str, dict[str, Any]] = {}
-    p, law = profile.process, profile.law
-    x_limit = float(dec(law.com_limit) * dec(profile.axis.axis_per_dimension))
-    last = store.latest_decision(final=True)
-    before = store.final_decision_up_to(last.part - 1) if last is not None else None
     for feature in features(profile):
+        own = profile.feature_named(feature.name)  # its own law, axis factor and size
+        law = own.law
+        x_limit = float(dec(law.com_limit) * dec(own.axis_per_dimension))
+        last = store.latest_decision(final=True, feature=feature.name)
+        before = (store.final_decision_up_to(last.part - 1, feature=feature.name)
+                  if last is not None else None)
         base = f"Features/{feature.name}"
         values: dict[str, Any] = {"Nominal": float(feature.nominal),
                                   "LowerLimit": float(feature.lower),
@@ -109,7 +111,7 @@ def feature_values(profile: Profile, store: Store) -> dict[str, dict[str, Any]]:
                 "LastPart": last.part, "Measured": last.measured,
                 "Compensation": last.compensation_next, "Offset": float(last.offset_next),
                 "Law": str(last.law_state.get("law", law.name)),
-                "InTolerance": abs(dec(p.desired) - measured) < dec(p.tolerance),
+                "InTolerance": abs(dec(own.desired) - measured) < dec(own.tolerance),
                 "Action": last.action, "Reason": last.reason})
             previous = before.offset_next if before is not None else Decimal(0)
             correction.update({
