@@ -56,7 +56,7 @@ def run_service(config: ServiceConfig, log: EventLog | None = None,
     listener_stop = threading.Event()
     thread = None
     remeasure = None
-    outputs = None
+    plant = None
     try:
         if config.port:
             from ncpost.gauge.listener import Listener  # only with a gauge: it opens ports
@@ -76,11 +76,11 @@ def run_service(config: ServiceConfig, log: EventLog | None = None,
             thread.start()
         from ncpost.plant.outputs import PlantOutputs  # MQTT and OPC UA: imported when used
 
-        outputs = PlantOutputs(config.profile, config.state, log).start()
+        plant = PlantOutputs(config.profile, config.state, log).start()
         service.run(stop)
     finally:
-        if outputs is not None:
-            outputs.stop()
+        if plant is not None:
+            plant.stop()
         listener_stop.set()
         if thread is not None and thread.ident is not None:  # a start-up error came before it
             thread.join(timeout=5)
