@@ -23,19 +23,18 @@ import sqlite3
 import threading
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from ncpost.gcode import program_filename
 from ncpost.laws import Law, law_from_state, make_law
-from ncpost.loop.alarms import AlarmKind, clear_alarms, raise_alarm, sync_alarm_files
+from ncpost.loop.alarms import clear_alarms, raise_alarm, sync_alarm_files
 from ncpost.loop.archive import ARCHIVE, Archive
 from ncpost.loop.config import ServiceConfig
 from ncpost.loop.decide import Decider, Outcome, Policy, applied_for, committed_law_state
 from ncpost.loop.drop import Body, Dropper, drop_program
 from ncpost.loop.event_intake import EventFile
 from ncpost.loop.events import DecisionMade, Event, EventApplied
+from ncpost.loop.guard import StateGuard
 from ncpost.loop.history import CONFIRMED_PART, StoreHistory
 from ncpost.loop.inbox import state_trouble
 from ncpost.loop.intake import Intake, Item
@@ -44,29 +43,11 @@ from ncpost.loop.log import EventLog
 from ncpost.loop.master import MasterRefused, MasterUnsettled, MasterWatch
 from ncpost.loop.records import BadFile, Record
 from ncpost.loop.sinks import AlarmFileSink, LogSink, Publisher, Sink
-from ncpost.loop.statecheck import disagreement, fresh_state, job_program, record_mismatch
-from ncpost.loop.store import NewAlarm, NewEvent, Reading, ReadingStatus, Store, now
+from ncpost.loop.startup import note_config, remove_temporaries, unexplained_program
+from ncpost.loop.statecheck import fresh_state, record_mismatch
+from ncpost.loop.store import NewEvent, Reading, ReadingStatus, Store
 
 Remeasurer = Callable[[int, float], "Path | None"]
-
-
-@dataclass(frozen=True)
-class Blocked:
-    """The state folder took no write: since when, why, and when to try again."""
-
-    why: str
-    since: str
-    retry_at: float  # on the service's clock
-    backoff: float
-    first: bool  # the trouble just began
-
-    @classmethod
-    def after(cls, before: Blocked | None, why: str, clock: float, svc: Any) -> Blocked:
-        """The next retry: backoff doubling from `drop_retry_min` up to `drop_retry_max`."""
-        if before is None:
-            return cls(why, now(), clock + svc.drop_retry_min, svc.drop_retry_min, True)
-        backoff = min(2 * before.backoff, svc.drop_retry_max)
-        return cls(why, before.since, clock + backoff, backoff, False)
 
 
 def default_sinks(log: EventLog) -> list[Sink]:
@@ -93,7 +74,7 @@ class Service:
         self._lock_file = lock_state(config.state)
         try:
             self.store = Store(config.state, check=True)  # a damaged file is named at start
-            self._note_config()
+            note_config(self.store, config, log)
         except BaseException:  # let go, for run_service to try again (a full disk at start)
             with contextlib.suppress(AttributeError, sqlite3.Error):
                 self.store.close()
@@ -112,17 +93,19 @@ class Service:
         # `outputs`: more sinks (an offset file, ...), told after the log, before the drop
         self.publisher = Publisher([*default_sinks(log), *outputs, self.dropper], self.store,
                                    log, clock)
-        self._blocked: Blocked | None = None  # the state folder takes no writes
+        self.guard = StateGuard(config.state, self.profile.service, self.store,
+                                self.transaction, self.decider.policy.alarm, log, clock)
         self.stop_signal: str | None = None  # set by a signal handler, logged by the loop
 
     # --- the loop ---------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
         c = self.config
-        self._remove_temporaries()
-        self._guarded(self._check_state)
-        self._guarded(sync_alarm_files, self.store)
-        self._guarded(self.dropper.retry_due, force=True)
-        self._guarded(self.dropper.check_master)  # before the first reading: plan, refusal
+        guarded = self.guard.run
+        remove_temporaries(c, self.archive.folders(), self.log)
+        guarded(self._check_state)
+        guarded(sync_alarm_files, self.store)
+        guarded(self.dropper.retry_due, force=True)
+        guarded(self.dropper.check_master)  # before the first reading: plan, refusal
         self.watcher.start()
         self.log("start", pid=os.getpid(), inbox=str(c.inbox), jobs=str(c.jobs),
                  state=str(c.state), master=str(c.master), port=c.port,
@@ -130,14 +113,14 @@ class Service:
         try:
             first = True
             while not stop.is_set():
-                self._guarded(self.process_ready, stop)
-                if first and self._blocked is None:  # a re-measure pending from the last run
-                    first = not self._guarded(self._settle_pending, ask=True)
-                if self._blocked is None:
-                    self._guarded(self.publisher.retry_due)
-                    self._guarded(self.dropper.retry_due)
-                    self._guarded(self.dropper.drop_reset)
-                    self._guarded(self._apply_confirmed)
+                guarded(self.process_ready, stop)
+                if first and self.guard.blocked is None:  # a re-measure pending at the start
+                    first = not guarded(self._settle_pending, ask=True)
+                if self.guard.blocked is None:
+                    guarded(self.publisher.retry_due)
+                    guarded(self.dropper.retry_due)
+                    guarded(self.dropper.drop_reset)
+                    guarded(self._apply_confirmed)
                 self.watcher.wait(self._tick())
         finally:
             if self.stop_signal:
@@ -151,19 +134,19 @@ class Service:
         quarantined with a `bad_record` alarm; a state folder that cannot be written keeps
         every record in the inbox until it can (`state_unwritable`, retried with backoff)."""
         paths = self.intake.take()
-        if self._blocked is not None and (self.clock() < self._blocked.retry_at or not
-                                          self._guarded(self.dropper.retry_due, force=True)):
+        if self.guard.blocked is not None and (self.guard.waiting() or not self.guard.run(
+                self.dropper.retry_due, force=True)):
             self.intake.defer(paths)
             return
         loaded = self.intake.load_all(paths)
         for index, item in enumerate(loaded):
             if stop is not None and stop.is_set():
                 return  # the next start's scan finds the rest
-            if not self._guarded(self._handle_safely, item):
+            if not self.guard.run(self._handle_safely, item):
                 self.intake.defer(later.path for later in loaded[index:])
                 return
-        if self._blocked is not None:
-            self._guarded(self._state_recovered)
+        if self.guard.blocked is not None:
+            self.guard.run(self.guard.recovered)
 
     def _handle(self, item: Item) -> None:
         """One input: decided by the core, committed, archived; a re-measure asked for."""
@@ -245,19 +228,6 @@ class Service:
     def applied_for(self, part: int) -> float:
         """The compensation `part` was ground with (ncpost.loop.decide.applied_for)."""
         return applied_for(self.history, part, self.profile.process.queue)
-
-    def _note_config(self) -> None:
-        """The profile's law and queue at the first start; a later start with others says so."""
-        wanted = {"law": make_law(self.profile).state(), "queue": self.profile.process.queue}
-        with self.store.transaction():
-            first = self.store.meta("config")
-            if first is None:  # the profile's path too, for `ncpost report`
-                self.store.set_meta("config", {**wanted, "profile": self.profile.source})
-        if (first is not None and self.store.latest_decision() is not None
-                and {k: first.get(k) for k in wanted} != wanted):
-            self.log("config_changed", detail="the profile's law or queue differs from the one "
-                     "this state started with; continuing with the stored law state (use a new "
-                     "--state folder to start a new law)")
 
     # --- inputs besides readings --------------------------------------------------------------
     def _bad(self, bad: BadFile) -> None:
@@ -342,37 +312,16 @@ class Service:
     # --- start-up -----------------------------------------------------------------------------
     def _check_state(self) -> None:
         """A program of ours in the job folder that this state does not explain: hold."""
-        path = self.config.jobs / program_filename(self.profile)
-        program = job_program(path)
-        if program is None:
+        found = unexplained_program(self.config, self.store, self.fresh)
+        if found is None:
             return
-        why = disagreement(self.store, program, self.profile.process.queue)
-        if why is None:
-            return
-        state = self.config.state
-        origin = f" ({self.fresh})" if self.fresh else ""
-        message = (f"{path} has the header PART={program.part} COM={program.com}, but {why}"
-                   f"{origin}: holding. `ncpost state adopt --state {state}` takes "
-                   f"COM={program.com} as the compensation in force; `ncpost state reset "
-                   f"--state {state}` starts from 0")
-        alarm = NewAlarm(AlarmKind.STATE_MISMATCH, message, None, stops=True)
+        program, alarm = found
 
         def body() -> list[Event]:
             record_mismatch(self.store, program, make_law(self.profile).state())
             return list(raise_alarm(self.store, alarm))
 
         self.transaction(body)
-
-    def _remove_temporaries(self) -> None:
-        """Temp files our atomic writes leave when killed mid-write (never a finished file)."""
-        program = program_filename(self.profile)
-        patterns = [(self.config.jobs, f".{program}.*.tmp"),
-                    (self.config.state / "alarms", ".alarm-*.tmp"),
-                    *((folder, ".*.tmp") for folder in self.archive.folders())]
-        for folder, pattern in patterns:
-            for path in folder.glob(pattern):
-                self.log("temporary_removed", path=str(path))
-                path.unlink(missing_ok=True)
 
     def close(self) -> None:
         self.store.close()
@@ -381,11 +330,10 @@ class Service:
     def _tick(self) -> float:
         """How long the loop may wait for the watcher: until the next retry that is due."""
         due = [t for t in (self.dropper.next_retry(), self.publisher.next_retry(),
-                           None if self._blocked is None else self._blocked.retry_at)
-               if t is not None]
+                           self.guard.retry_at()) if t is not None]
         return max(0.01, min([0.5, *(t - self.clock() for t in due)]))
 
-    # --- an input that fails, a state folder that cannot be written --------------------------
+    # --- an input that fails -----------------------------------------------------------------
     def _handle_safely(self, item: Item) -> None:
         """`_handle`, but an input that makes it fail is quarantined, never retried forever;
         state trouble is raised on, for the loop to wait and retry."""
@@ -404,41 +352,6 @@ class Service:
                     raise
                 self.intake.give_up(item.path, again)  # not looked at again by this run
 
-    def _guarded(self, step: Callable[..., None], *args: Any, **kwargs: Any) -> bool:
-        """Run one step; if the state folder cannot be written (disk full, read-only, I/O
-        error, database locked), alarm and wait instead of ending: False."""
-        try:
-            step(*args, **kwargs)
-        except Exception as exc:
-            why = state_trouble(exc)
-            if why is None:
-                raise
-            self._blocked = Blocked.after(self._blocked, why, self.clock(), self.profile.service)
-            b = self._blocked
-            self.log("state_unwritable", state=str(self.config.state), detail=b.why,
-                     since=b.since, retry_in=b.backoff)
-            if b.first:  # into the store too, if there happens to be room for that much
-                with contextlib.suppress(Exception):
-                    self.transaction(lambda: raise_alarm(self.store, self._state_alarm()))
-            return False
-        return True
-
-    def _state_alarm(self) -> NewAlarm:
-        assert self._blocked is not None
-        b = self._blocked
-        return self.decider.policy.alarm(
-            AlarmKind.STATE_UNWRITABLE, f"{self.config.state}: {b.why}; records wait in the "
-            f"inbox (since {b.since})", None)
-
-    def _state_recovered(self) -> None:
-        """A write after the trouble went through: raise (if it could not be stored then) and
-        clear the alarm, in one more write that must go through too."""
-        self.transaction(lambda: [*raise_alarm(self.store, self._state_alarm()),
-                                  *clear_alarms(self.store, [AlarmKind.STATE_UNWRITABLE])])
-        assert self._blocked is not None
-        self.log("state_writable", state=str(self.config.state), since=self._blocked.since)
-        self._blocked = None
-
 
 def _reading(record: Record | BadFile, outcome: Outcome) -> Reading:
     assert outcome.status is not None
@@ -448,4 +361,4 @@ def _reading(record: Record | BadFile, outcome: Outcome) -> Reading:
     return record.reading(outcome.status, outcome.reason)
 
 
-__all__ = ["EventLog", "Remeasurer", "Service", "ServiceConfig", "default_sinks", "now"]
+__all__ = ["Remeasurer", "Service", "default_sinks"]
