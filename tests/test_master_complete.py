@@ -107,6 +107,7 @@ def rs274_ends(program: bytes, folder: Path) -> bool:
 
 
 @pytest.mark.skipif(RS274 is None, reason="rs274 not installed (Debian package linuxcnc-uspace)")
+@pytest.mark.slow
 @pytest.mark.parametrize("name", ["insert_35deg_linuxcnc.ngc", "edge/linuxcnc_lathe.ngc"])
 def test_what_is_complete_is_run_to_its_end_by_rs274(name: str, tmp_path: Path) -> None:
     """A cut LinuxCNC program the check accepts, rs274 runs to its end; and the cuts it

@@ -57,6 +57,7 @@ def test_a_part_number_jump_waits_for_a_confirmation(tmp_path: Path, jump: int) 
     assert (state / "archive" / "jump.json").is_file()
 
 
+@pytest.mark.slow
 def test_confirming_a_part_that_does_not_wait_says_so(tmp_path: Path) -> None:
     with Serve(write_profile(tmp_path)):
         pass

@@ -31,6 +31,7 @@ def test_a_bad_law_with_a_gauge_port_says_so(tmp_path, settings, says):
     assert line.startswith("ncpost: ") and says in line and "RuntimeError" not in line
 
 
+@pytest.mark.slow
 def test_a_second_serve_with_a_gauge_port_says_why(tmp_path):
     profile = write_profile(tmp_path)
     with Serve(profile):
@@ -67,6 +68,7 @@ def _page_overwritten(data: bytes) -> bytes:
     return data[:middle] + _garbage(data[middle:middle + page]) + data[middle + page:]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("damage", [_garbage, _truncated, _page_overwritten],
                          ids=["garbage", "truncated", "a-page-overwritten"])
 def test_a_damaged_store_is_named_and_kept(tmp_path, damage):

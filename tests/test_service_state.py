@@ -98,6 +98,7 @@ def test_a_state_that_does_not_explain_the_job_program_holds_until_adopt_or_rese
         assert not [e for e in serve.events("alarm") if e["kind"] == "state_mismatch"]
 
 
+@pytest.mark.slow
 def test_a_state_command_without_a_mismatch_says_so(tmp_path: Path) -> None:
     profile = write_profile(tmp_path)
     with Serve(profile):
