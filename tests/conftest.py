@@ -9,6 +9,13 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "ncpost" / "data"
 
+# With PYTHONDONTWRITEBYTECODE set (this container sets it), every Python process the suite
+# starts (hundreds of `ncpost` runs) compiled ncpost from source, and pytest re-rewrote the
+# test modules on every run: about 0.2 s of CPU a process and 9 s a collection. The suite keeps
+# byte code in the (ignored) __pycache__ folders instead; it changes nothing the tests check.
+sys.dont_write_bytecode = False
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+
 
 def run_ncpost(*args: str, cwd: Path | None = None, timeout: float = 120, **kw):
     """Run the real command line in a subprocess, as a user would."""
