@@ -7,6 +7,7 @@ import signal
 import sys
 import threading
 from decimal import Decimal, InvalidOperation
+from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -754,6 +755,7 @@ def _version_holder(
     """Only here to let typer build the `--version` option that every command gets."""
 
 
+@cache  # built once: a run in a test process (tests/conftest.py `cli`) reuses it
 def command_tree():  # a click command (click is vendored inside typer)
     """The app as one click command, `--version` added to it and every sub-command."""
     version_option = typer.main.get_command(_version_source).params[0]

@@ -33,3 +33,23 @@ def require_tool(name: str) -> str:
             pytest.fail(f"{name} is required in CI but not installed")
         pytest.skip(f"{name} not installed (run tools/setup as root)")
     return path
+
+
+@pytest.fixture
+def cli(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch):
+    """`cli(*args, cwd=None)`: the command line run in this process, as `ncpost.cli.main` runs
+    it, without a Python start-up (about a second each on a loaded machine); the answer has
+    returncode, stdout and stderr as from subprocess.run. Tests of the installed entry point
+    and of signals still run `ncpost` as a subprocess (`run_ncpost`)."""
+    from ncpost.cli import run
+
+    def call(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+        argv = [str(a) for a in args]
+        if cwd is not None:
+            monkeypatch.chdir(cwd)
+        capsys.readouterr()
+        code = run(argv)
+        out, err = capsys.readouterr()
+        return subprocess.CompletedProcess(["ncpost", *argv], code, out, err)
+
+    return call

@@ -10,12 +10,11 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from test_service_helpers import record_text, wait_until, write_profile, write_record
+from support.service import record_text, wait_until, write_profile, write_record
 from test_service_remeasure import Running, Screening
 
 from ncpost.laws import LAWS, register
 from ncpost.plant.dfq import FIELDS, Kind
-from tests.conftest import run_ncpost
 
 
 @pytest.fixture(autouse=True)
@@ -66,21 +65,21 @@ def state(tmp_path_factory) -> Path:
     return root / "state"
 
 
-def export(state: Path, out: Path, fmt: str) -> None:
-    # the state's own profile names the test's law, which a new process does not know: the
-    # export takes the same process settings from a profile of its own
+def export(cli, state: Path, out: Path, fmt: str) -> None:
+    # the state's own profile names the test's law, which `ncpost` as a user runs it does not
+    # know: the export takes the same process settings from a profile of its own
     profile = write_profile(out.parent / "export-profile")
-    done = run_ncpost("export", "--state", state, "--format", fmt, "-o", out,
+    done = cli("export", "--state", state, "--format", fmt, "-o", out,
                       "--profile", profile)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == f"{len(EXPECTED)} readings: {out}"
 
 
-def test_dfq_read_back_by_aqdefreader(state, tmp_path):
+def test_dfq_read_back_by_aqdefreader(cli, state, tmp_path):
     from aqdefreader import read_dfq_file
 
     out = tmp_path / "main.dfq"
-    export(state, out, "dfq")
+    export(cli, state, out, "dfq")
     dfq = read_dfq_file(str(out))
     assert dfq.part_count() == 1
     part = dfq.get_part(0)
@@ -99,9 +98,9 @@ def test_dfq_read_back_by_aqdefreader(state, tmp_path):
     assert measured[:2] + measured[3:] == local[:2] + local[3:]
 
 
-def test_dfq_keeps_to_the_k_field_table(state, tmp_path):
+def test_dfq_keeps_to_the_k_field_table(cli, state, tmp_path):
     out = tmp_path / "main.dfq"
-    export(state, out, "dfq")
+    export(cli, state, out, "dfq")
     data = out.read_bytes()
     assert data.endswith(b"\r\n") and b"\n" not in data.replace(b"\r\n", b"")
     text = data.decode("cp1252")
@@ -133,9 +132,9 @@ def test_dfq_keeps_to_the_k_field_table(state, tmp_path):
     assert texts[2].startswith("not_applied: a second record for part 1")
 
 
-def test_csv_lists_every_reading(state, tmp_path):
+def test_csv_lists_every_reading(cli, state, tmp_path):
     out = tmp_path / "main.csv"
-    export(state, out, "csv")
+    export(cli, state, out, "csv")
     rows = list(csv.DictReader(out.open(encoding="utf-8")))
     assert [(int(r["part"]), Decimal(r["value"]), int(r["k0002"])) for r in rows] == [
         (part, Decimal(value), attribute) for part, value, attribute in EXPECTED]
@@ -150,16 +149,16 @@ def test_csv_lists_every_reading(state, tmp_path):
     (("--format", "xls"), "key '--format': 'xls' is not one of dfq, csv"),
     (("--format", "dfq", "--profile", "/nonexistent.toml"), "no such profile file"),
 ])
-def test_bad_input_exits_2_and_leaves_the_output_alone(state, tmp_path, args, message):
+def test_bad_input_exits_2_and_leaves_the_output_alone(cli, state, tmp_path, args, message):
     out = tmp_path / "old.dfq"
     out.write_bytes(b"old")
-    done = run_ncpost("export", "--state", state, "-o", out, *args)
+    done = cli("export", "--state", state, "-o", out, *args)
     assert done.returncode == 2
     assert message in done.stderr and len(done.stderr.strip().splitlines()) == 1
     assert out.read_bytes() == b"old" and sorted(tmp_path.iterdir()) == [out]
 
 
-def test_no_state_exits_2(tmp_path):
-    done = run_ncpost("export", "--state", tmp_path, "-o", tmp_path / "x.dfq")
+def test_no_state_exits_2(cli, tmp_path):
+    done = cli("export", "--state", tmp_path, "-o", tmp_path / "x.dfq")
     assert done.returncode == 2 and "no ncpost state here" in done.stderr
     assert not (tmp_path / "x.dfq").exists()

@@ -11,7 +11,7 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
-from gauge_loop import LoopLine
+from support.loop_line import LoopLine
 
 from ncpost.gauge.listener import Listener
 from ncpost.gauge.records import DC1, STX, format_line

@@ -21,7 +21,7 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from test_service_helpers import Serve, history, wait_until, write_profile
+from support.service import Serve, history, wait_until, write_profile
 
 from ncpost.errors import BadInput
 from ncpost.gauge.listener import Listener

@@ -21,8 +21,8 @@ from typing import Any
 
 import pytest
 import serial
-from gauge_loop import LoopCounter
-from test_service_helpers import history, program_header, wait_until
+from support.loop_line import LoopCounter
+from support.service import history, program_header, wait_until
 
 from ncpost.errors import BadInput
 from ncpost.gauge.emulator import Emulator, Part
@@ -71,12 +71,11 @@ def test_a_profile_with_a_real_trigger_is_taken(gauge: dict[str, Any]) -> None:
     assert profile_from_dict({"gauge": gauge}).gauge.mode == gauge["mode"]
 
 
-def test_serve_refuses_such_a_profile_in_one_line_with_exit_2(tmp_path: Path) -> None:
+def test_serve_refuses_such_a_profile_in_one_line_with_exit_2(cli, tmp_path: Path) -> None:
     shipped = (PROFILE_DIR / "insert_grinder_linuxcnc.toml").read_text()
     path = tmp_path / "shop.toml"
     path.write_text(shipped.replace('trigger = "file"\n', ""))
-    done = subprocess.run([sys.executable, "-m", "ncpost", "serve", "--profile", str(path)],
-                          capture_output=True, text=True, timeout=60)
+    done = cli("serve", "--profile", path)
     assert done.returncode == 2
     assert done.stderr.count("\n") == 1
     assert f"{path}: key 'gauge.trigger': request mode needs a trigger" in done.stderr

@@ -2,7 +2,7 @@
 
 
 import pytest
-from test_gcode_helpers import dialect_helpers
+from support.gcode import dialect_helpers
 
 from ncpost.errors import BadInput
 

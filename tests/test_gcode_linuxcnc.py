@@ -14,7 +14,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_gcode_helpers import dialect_helpers
+from support.gcode import dialect_helpers
 
 from ncpost.gcode import rewrite_lines
 from ncpost.profile import profile_from_dict

@@ -9,8 +9,8 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from plant_helpers import Subscriber, broker_in, distinct, feed, plant_profile
-from test_service_helpers import Serve, history, ncpost, record_text, wait_until, write_record
+from support.plant import Subscriber, broker_in, distinct, feed, plant_profile
+from support.service import Serve, history, ncpost, record_text, wait_until, write_record
 
 from ncpost.errors import BadInput
 from ncpost.plant.mqtt import Broker, parse_url

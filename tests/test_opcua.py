@@ -7,8 +7,8 @@ import asyncio
 import json
 
 import pytest
-from plant_helpers import POLLING
-from test_service_helpers import (
+from support.plant import POLLING
+from support.service import (
     Serve,
     history,
     record_text,

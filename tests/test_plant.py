@@ -14,8 +14,8 @@ import urllib.request
 from pathlib import Path
 
 import pytest
-from plant_helpers import broker_in, feed, plant_profile
-from test_service_helpers import Serve, history, wait_until
+from support.plant import broker_in, feed, plant_profile
+from support.service import Serve, history, wait_until
 
 from ncpost.plant.mosquitto import free_port
 from ncpost.plant.page import Fleet, machine_view
@@ -68,7 +68,7 @@ def fleet_json(url: str) -> dict:
 @pytest.mark.slow
 def test_the_plant_page_in_chromium(tmp_path):
     from playwright.sync_api import expect
-    from web_helpers import chromium
+    from support.web import chromium
 
     broker = broker_in(tmp_path / "broker").start()
     roots = {name: tmp_path / name for name in ("g1", "g2", "g3")}

@@ -8,8 +8,8 @@ import stat
 import time
 
 import pytest
-from test_service_helpers import Serve, ncpost, record_text, wait_until, write_profile, write_record
-from web_helpers import EventReader, add_part, free_port, http, make_state, page_server
+from support.service import Serve, ncpost, record_text, wait_until, write_profile, write_record
+from support.web import EventReader, add_part, free_port, http, make_state, page_server
 
 from ncpost.loop.store import Store
 from ncpost.profile import profile_from_dict
@@ -20,15 +20,14 @@ def token_of(state) -> str:
     return (state / TOKEN_FILE).read_text().strip()
 
 
-def test_history_and_alarms_are_byte_for_byte_the_command_line(tmp_path):
+def test_history_and_alarms_are_byte_for_byte_the_command_line(cli, tmp_path):
     state = make_state(tmp_path)
     with page_server(state) as (url, _):
         history = http(url + "api/history")
         alarms = http(url + "api/alarms")
     assert history.status == 200 and history.headers["content-type"] == "application/json"
-    assert history.body.decode() == ncpost("history", "--state", str(state), "--json").stdout
-    assert alarms.body.decode() == ncpost("alarm", "list", "--state", str(state), "--all",
-                                          "--json").stdout
+    assert history.body.decode() == cli("history", "--state", state, "--json").stdout
+    assert alarms.body.decode() == cli("alarm", "list", "--state", state, "--all", "--json").stdout
     assert [a["kind"] for a in alarms.json()] == ["out_of_tolerance", "implausible"]
 
 
@@ -197,9 +196,9 @@ def test_the_service_runs_on_when_the_page_cannot_start(tmp_path):
 
 
 @pytest.mark.parametrize("bad", ["nohost:", "host:70000", "::1:80"])
-def test_a_bad_http_address_is_bad_input(tmp_path, bad):
+def test_a_bad_http_address_is_bad_input(cli, tmp_path, bad):
     profile = write_profile(tmp_path)
-    done = ncpost("serve", "--profile", str(profile), "--http", bad)
+    done = cli("serve", "--profile", str(profile), "--http", bad)
     assert done.returncode == 2 and done.stderr.count("\n") == 1
     assert "--http" in done.stderr and f"'{bad}'" in done.stderr
 

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from conftest import ROOT
-from test_service_helpers import Serve, ncpost, wait_until, write_profile
-from web_helpers import add_part, chromium, free_port, http, page_server
+from support.service import Serve, ncpost, wait_until, write_profile
+from support.web import add_part, chromium, free_port, http, page_server
 
 from ncpost.gauge.emulator import Emulator, Fault, Part
 from ncpost.loop.store import NewAlarm, NewDecision, Reading, Store

@@ -7,8 +7,8 @@ import json
 import re
 import sqlite3
 
-from test_service_helpers import ncpost
-from web_helpers import make_state
+import pytest
+from support.web import make_state
 
 from ncpost.loop.store import DB_NAME, MIGRATIONS, SCHEMA_VERSION, Store
 
@@ -51,34 +51,41 @@ def test_ack_and_resume_store_who_cause_and_action(tmp_path):
     assert hold.to_dict()["resumed_by"] == "ben"
 
 
-def test_acknowledgements_show_in_alarm_list_history_and_report(tmp_path):
+def test_acknowledgements_show_in_alarm_list_history_and_report(cli, tmp_path):
     state = make_state(tmp_path / "state")
-    done = ncpost("alarm", "ack", "--state", str(state), "1", "--by", "anna",
+    done = cli("alarm", "ack", "--state", str(state), "1", "--by", "anna",
                   "--cause", "wheel <worn>", "--action", "wheel dressed", "--note", "at 10:40")
     assert done.returncode == 0, done.stderr
-    done = ncpost("resume", "--state", str(state), "--by", "ben")
+    done = cli("resume", "--state", str(state), "--by", "ben")
     assert "released alarm 1" in done.stdout
 
-    listed = ncpost("alarm", "list", "--state", str(state), "--all")
+    listed = cli("alarm", "list", "--state", str(state), "--all")
     header, first = listed.stdout.splitlines()[:2]
     assert header.split()[7:10] == ["acked_by", "ack_cause", "ack_action"]
     assert "anna" in first and "wheel <worn>" in first and "wheel dressed" in first
-    (as_json,) = [a for a in json.loads(ncpost("alarm", "list", "--state", str(state), "--all",
+    (as_json,) = [a for a in json.loads(cli("alarm", "list", "--state", str(state), "--all",
                                                "--json").stdout) if a["id"] == 1]
     assert (as_json["acked_by"], as_json["ack_cause"], as_json["ack_action"],
             as_json["resumed_by"]) == ("anna", "wheel <worn>", "wheel dressed", "ben")
 
-    text = ncpost("history", "--state", str(state)).stdout
+    text = cli("history", "--state", str(state)).stdout
     line = text.split("acknowledgements:\n", 1)[1].strip()
     assert re.fullmatch(r"alarm 1 out_of_tolerance \(part 2\): acknowledged \S+Z by anna; "
                         r"cause: wheel <worn>; action: wheel dressed; note: at 10:40; "
                         r"resumed \S+Z by ben", line), line
     # the JSON history keeps the contract's shape: no acknowledgement in it
-    rows = json.loads(ncpost("history", "--state", str(state), "--json").stdout)
+    rows = json.loads(cli("history", "--state", str(state), "--json").stdout)
     assert [set(r) for r in rows] == [HISTORY_KEYS] * 2
 
+
+@pytest.mark.slow  # the report's chart: matplotlib's import and a render, seconds
+def test_acknowledgements_show_in_the_report(cli, tmp_path):
+    state = make_state(tmp_path / "state")
+    done = cli("alarm", "ack", "--state", state, "1", "--by", "anna", "--cause", "wheel <worn>",
+               "--action", "wheel dressed")
+    assert done.returncode == 0, done.stderr
     report = tmp_path / "report.html"
-    done = ncpost("report", "--state", str(state), "-o", str(report))
+    done = cli("report", "--state", str(state), "-o", str(report))
     assert done.returncode == 0, done.stderr
     page = report.read_text()
     items = re.search(r'<ul id="acknowledgements">(.*?)</ul>', page, re.S).group(1)
@@ -86,10 +93,10 @@ def test_acknowledgements_show_in_alarm_list_history_and_report(tmp_path):
     assert "<worn>" not in page
 
 
-def test_ack_by_defaults_to_the_login_name(tmp_path):
+def test_ack_by_defaults_to_the_login_name(cli, tmp_path):
     import getpass
 
     state = make_state(tmp_path)
-    assert ncpost("alarm", "ack", "--state", str(state), "2").returncode == 0
+    assert cli("alarm", "ack", "--state", str(state), "2").returncode == 0
     with Store(state) as store:
         assert store.alarms()[1].acked_by == getpass.getuser()

@@ -11,9 +11,9 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from test_service_helpers import record_text, wait_until, write_profile, write_record
 
 from ncpost.plant.mosquitto import Mosquitto, mosquitto_path
+from support.service import record_text, wait_until, write_profile, write_record
 
 # The polling observer (watchdog's too): the plant tests do not need an inotify instance each,
 # which a machine shared by many test runs may have run out of.
