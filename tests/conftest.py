@@ -1,10 +1,12 @@
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "ncpost" / "data"
@@ -15,6 +17,13 @@ DATA = ROOT / "ncpost" / "data"
 # byte code in the (ignored) __pycache__ folders instead; it changes nothing the tests check.
 sys.dont_write_bytecode = False
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+
+# A shared, loaded machine stalls a process for seconds now and then: Hypothesis's per-example
+# deadline and its slow-generation health check then fail a property that holds. Counts stay
+# as each test sets them; a failure prints the blob that reproduces it.
+settings.register_profile("ncpost", deadline=None, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("ncpost")
 
 
 def run_ncpost(*args: str, cwd: Path | None = None, timeout: float = 120, **kw):
@@ -48,7 +57,12 @@ def cli(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch):
         if cwd is not None:
             monkeypatch.chdir(cwd)
         capsys.readouterr()
-        code = run(argv)
+        handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            code = run(argv)
+        finally:  # a command that got as far as its signal handlers leaves pytest's alone
+            for sig, handler in handlers.items():
+                signal.signal(sig, handler)
         out, err = capsys.readouterr()
         return subprocess.CompletedProcess(["ncpost", *argv], code, out, err)
 

@@ -75,8 +75,7 @@ def run(*args: str) -> subprocess.CompletedProcess:
                           text=True, timeout=60)
 
 
-@pytest.mark.slow
-def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
+def test_bad_input_is_one_line_and_exit_2(cli, tmp_path: Path) -> None:
     good = tmp_path / "good.csv"
     good.write_text(SERIES)
     wide = tmp_path / "wide.csv"
@@ -102,7 +101,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path) -> None:
         (["gauge", "emulate", "--series", str(good), "--every-stx"], "--on-request too"),
     ]
     for args, message in cases:
-        done = run(*args)
+        done = cli(*args)
         assert done.returncode == 2, (args, done.stderr)
         assert done.stderr.count("\n") == 1 and message in done.stderr, (args, done.stderr)
         assert done.stdout == ""

@@ -83,6 +83,7 @@ def test_limits_dead_band_and_resolution(name: str, parts: list) -> None:
             assert decision.compensation_next == before
 
 
+@pytest.mark.slow
 @ALL
 @given(parts=PARTS)
 @settings(max_examples=40, deadline=None)

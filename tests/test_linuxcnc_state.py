@@ -27,6 +27,7 @@ def test_tool_x_in_file(tmp_path, table, tool, x):
 values = st.decimals(min_value=-10, max_value=10, places=4, allow_nan=False)
 
 
+@pytest.mark.slow
 @given(st.dictionaries(st.integers(1, 99), st.tuples(values, values, st.none() | values),
                        max_size=5))
 def test_state_round_trips_exactly(tmp_path_factory, tools):

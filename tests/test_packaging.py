@@ -7,6 +7,7 @@ import json
 import re
 import shutil
 import subprocess
+import sys
 import sysconfig
 import tomllib
 import venv
@@ -44,13 +45,14 @@ def installed(tmp_path_factory: pytest.TempPathFactory) -> Path:
         else:
             shutil.copy(source, src / name)
     env_dir = base / "venv"
-    venv.create(env_dir, with_pip=True)
+    venv.create(env_dir)  # no pip of its own: this environment's pip installs into it
+    # (ensurepip was most of this fixture's time)
     site = Path(sysconfig.get_path("purelib", vars={"base": str(env_dir),
                                                     "platbase": str(env_dir)}))
     (site / "deps.pth").write_text(sysconfig.get_path("purelib") + "\n")
     bin_dir = env_dir / "bin"
-    done = subprocess.run([bin_dir / "python", "-m", "pip", "install", "-q", "--no-deps",
-                           "--disable-pip-version-check", str(src)],
+    done = subprocess.run([sys.executable, "-m", "pip", "--python", bin_dir / "python",
+                           "install", "-q", "--no-deps", "--disable-pip-version-check", str(src)],
                           capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
     return bin_dir
