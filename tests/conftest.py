@@ -1,3 +1,4 @@
+import contextlib
 import os
 import shutil
 import signal
@@ -67,3 +68,44 @@ def cli(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch):
         return subprocess.CompletedProcess(["ncpost", *argv], code, out, err)
 
     return call
+
+
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run",
+                 "--disable-quic"]
+
+
+@pytest.fixture(scope="session")
+def chromium_browser():
+    """Debian's Chromium driven by Playwright, started once for the session (a start is
+    seconds on a loaded machine); each test gets a fresh context from `chromium`."""
+    executable = require_tool("chromium")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        if os.environ.get("NCPOST_REQUIRE_ORACLES") == "1":
+            raise
+        pytest.skip("playwright not installed (pip install -e '.[test]')")
+    with sync_playwright() as driver:
+        browser = driver.chromium.launch(executable_path=executable, headless=True,
+                                         args=CHROMIUM_ARGS)
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+@pytest.fixture
+def chromium(chromium_browser):
+    """`with chromium() as browser:` a fresh browser context (no cookies, storage or cache
+    from another test) in the session's Chromium."""
+
+    @contextlib.contextmanager
+    def context():
+        fresh = chromium_browser.new_context(viewport={"width": 1280, "height": 1000})
+        try:
+            yield fresh
+        finally:
+            fresh.close()
+
+    return context

@@ -66,9 +66,8 @@ def fleet_json(url: str) -> dict:
 
 
 @pytest.mark.slow
-def test_the_plant_page_in_chromium(tmp_path):
+def test_the_plant_page_in_chromium(tmp_path, chromium):
     from playwright.sync_api import expect
-    from support.web import chromium
 
     broker = broker_in(tmp_path / "broker").start()
     roots = {name: tmp_path / name for name in ("g1", "g2", "g3")}

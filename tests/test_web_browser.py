@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 from conftest import ROOT
 from support.service import Serve, ncpost, wait_until, write_profile
-from support.web import add_part, chromium, free_port, http, page_server
+from support.web import add_part, free_port, http, page_server
 
 from ncpost.gauge.emulator import Emulator, Fault, Part
 from ncpost.loop.store import NewAlarm, NewDecision, Reading, Store
@@ -100,7 +100,7 @@ def send_and_time(page, loop: Loop, value: str, part: int) -> float:
     return took
 
 
-def test_the_operator_page_live_with_the_service(tmp_path):
+def test_the_operator_page_live_with_the_service(tmp_path, chromium):
     loop = Loop(tmp_path / "shop")
     latencies: list[float] = []
     dialogs: list[str] = []
@@ -236,7 +236,7 @@ def test_the_operator_page_live_with_the_service(tmp_path):
     assert max(latencies) < 1.0, latencies
 
 
-def test_re_measured_and_rejected_readings_are_marked(tmp_path):
+def test_re_measured_and_rejected_readings_are_marked(tmp_path, chromium):
     """Drawn from a stored state: the first reading of a re-measured part (orange cross),
     a rejected reading (red cross), a decision taken while held (a ring)."""
     state = tmp_path / "state"

@@ -1,12 +1,11 @@
-"""Helpers for the page tests: a stored state, the page in-process, an SSE reader, Chromium."""
+"""Helpers for the page tests: a stored state, the page in-process, an SSE reader (Chromium is
+the `chromium` fixture in tests/conftest.py)."""
 
 from __future__ import annotations
 
 import contextlib
 import json
-import os
 import socket
-import tempfile
 import urllib.error
 import urllib.request
 from collections.abc import Iterator
@@ -18,10 +17,6 @@ from typing import Any
 from ncpost.loop.alarms import sync_alarm_files
 from ncpost.loop.store import NewAlarm, NewDecision, Reading, Store
 from ncpost.profile import Profile
-
-CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
-                 "--disable-component-update", "--disable-sync", "--no-first-run",
-                 "--disable-quic"]
 
 
 def free_port() -> int:
@@ -133,28 +128,3 @@ class EventReader:
 
     def close(self) -> None:
         self.response.close()
-
-
-@contextlib.contextmanager
-def chromium() -> Iterator[Any]:
-    """Debian's Chromium driven by Playwright, with a fresh profile; yields the context."""
-    from conftest import require_tool
-
-    executable = require_tool("chromium")
-    try:
-        from playwright.sync_api import sync_playwright
-    except ImportError:
-        if os.environ.get("NCPOST_REQUIRE_ORACLES") == "1":
-            raise
-        import pytest
-
-        pytest.skip("playwright not installed (pip install -e '.[test]')")
-    with tempfile.TemporaryDirectory(prefix="ncpost-chromium-") as profile_dir, \
-            sync_playwright() as driver:
-        context = driver.chromium.launch_persistent_context(
-            profile_dir, executable_path=executable, headless=True, args=CHROMIUM_ARGS,
-            viewport={"width": 1280, "height": 1000})
-        try:
-            yield context
-        finally:
-            context.close()
