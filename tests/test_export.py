@@ -75,6 +75,7 @@ def export(cli, state: Path, out: Path, fmt: str) -> None:
     assert done.stdout.strip() == f"{len(EXPECTED)} readings: {out}"
 
 
+@pytest.mark.slow  # pandas and aqdefreader: seconds to import
 def test_dfq_read_back_by_aqdefreader(cli, state, tmp_path):
     from aqdefreader import read_dfq_file
 
