@@ -109,3 +109,9 @@ def chromium(chromium_browser):
             fresh.close()
 
     return context
+
+
+@pytest.fixture(scope="session")
+def rs274() -> str:
+    """LinuxCNC's G-code interpreter (Debian package linuxcnc-uspace), the programs' oracle."""
+    return require_tool("rs274")

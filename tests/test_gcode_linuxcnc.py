@@ -4,23 +4,19 @@ as the oracle: every canonical X of the rewritten program is the original's plus
 
 from __future__ import annotations
 
-import os
 import re
-import shutil
-import subprocess
 from decimal import Decimal
 from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from support.gcode import dialect_helpers
+from support.gcode import MOVES, assert_shifted, canonical, dialect_helpers
 
 from ncpost.gcode import rewrite_lines
 from ncpost.profile import profile_from_dict
 
 SAMPLES = Path(__file__).resolve().parent.parent / "sample_programs"
-RS274 = shutil.which("rs274")
 
 
 def profile(**nc: object):
@@ -141,57 +137,6 @@ def test_work_shift_uses_g52_in_the_programs_units_and_diameter() -> None:
 
 
 # --- the rs274 oracle ---------------------------------------------------------------------------
-@pytest.fixture
-def rs274() -> str:
-    if RS274 is None:
-        if os.environ.get("NCPOST_REQUIRE_ORACLES") == "1":
-            pytest.fail("rs274 (linuxcnc-uspace) is required but not installed")
-        pytest.skip("rs274 not installed (Debian package linuxcnc-uspace)")
-    return RS274
-
-
-_CANON = re.compile(r"\s*\d+ N\.{5} (\w+)\((.*)\)\s*$")
-_MOVES = {"STRAIGHT_TRAVERSE", "STRAIGHT_FEED", "ARC_FEED"}
-
-
-def canonical(rs274: str, program: str, folder: Path, name: str) -> list[tuple[str, list[str]]]:
-    path = folder / name
-    path.write_text(program, encoding="utf-8", newline="")
-    done = subprocess.run([rs274, "-g", str(path)], capture_output=True, text=True, cwd=folder,
-                          timeout=60, check=False)
-    assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
-    calls = []
-    for line in done.stdout.splitlines():
-        match = _CANON.match(line)
-        if match:
-            calls.append((match.group(1), [arg.strip() for arg in match.group(2).split(",")]))
-    return calls
-
-
-def assert_shifted(original: list, rewritten: list, statuses: list[bool], shift: Decimal) -> None:
-    """Moves: X + shift where the axis is in the shifted frame; everything else identical."""
-    assert len(original) == len(rewritten)
-    plane = "XY"
-    moves = 0
-    for (name, args), (new_name, new_args) in zip(original, rewritten, strict=True):
-        assert name == new_name
-        if name == "SELECT_PLANE":
-            plane = args[0].removeprefix("CANON_PLANE_")
-        if name not in _MOVES:
-            assert args == new_args, name
-            continue
-        expected = shift if statuses[moves] else Decimal(0)
-        moves += 1
-        x_fields = (1, 3) if name == "ARC_FEED" and plane == "XZ" else (0, 2) \
-            if name == "ARC_FEED" else (0,)
-        for index, (old, new) in enumerate(zip(args, new_args, strict=True)):
-            if index in x_fields:
-                assert Decimal(new) - Decimal(old) == expected, (name, index, old, new)
-            else:
-                assert old == new, (name, index)
-    assert moves == len(statuses)
-
-
 def sample_statuses(program: str) -> list[bool]:
     """An independent reading of the simple sample program: which moves are shifted."""
     statuses, shifted, absolute = [], False, True
@@ -230,7 +175,7 @@ def test_oracle_on_the_edge_case_samples(
     original = canonical(rs274, master, tmp_path, "master.ngc")
     rewritten = canonical(rs274, shifted, tmp_path, "shifted.ngc")
     # Every move is in the shifted frame except the G53 ones.
-    statuses = [True] * sum(1 for call, _ in original if call in _MOVES)
+    statuses = [True] * sum(1 for call, _ in original if call in MOVES)
     for index in machine_moves:
         statuses[index] = False
     assert_shifted(original, rewritten, statuses, Decimal("0.0025"))

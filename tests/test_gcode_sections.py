@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_gcode_linuxcnc import assert_shifted, canonical, rs274  # noqa: F401 - a fixture
+from support.gcode import assert_shifted, canonical
 
 from ncpost.errors import BadInput
 from ncpost.gcode import rewrite_feature_lines

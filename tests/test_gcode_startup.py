@@ -7,7 +7,7 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from test_gcode_linuxcnc import assert_shifted, canonical, rs274  # noqa: F401 - a fixture
+from support.gcode import assert_shifted, canonical
 
 from ncpost.errors import BadInput
 from ncpost.gcode import rewrite_lines
