@@ -17,9 +17,9 @@ from __future__ import annotations
 import argparse
 from collections import defaultdict
 
-from ncpost import scenarios
 from ncpost.laws import LAWS
 from ncpost.profile import load_profile
+from ncpost.sim import scenarios
 from ncpost.sim.bench import (
     BOUND,
     WITHOUT_EVENTS,
