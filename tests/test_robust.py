@@ -35,7 +35,7 @@ def test_registered_with_documented_defaults() -> None:
     law = make_law(load_profile(), "robust")
     assert law.name == "robust" and type(law) is Robust
     assert law.params == {"noise": 0.001, "drift": 0.001, "spread": 3.0, "filters": 3.0,
-                          "forget": 0.9, "g": 1.0, "g_sd": 0.6, "gate": 3.0, "trend": 0.00005,
+                          "forget": 0.9, "g": 1.0, "g_sd": 0.9, "gate": 3.0, "trend": 0.00005,
                           "rate_sd": 0.0005, "dead_band": 0.0, "dress_sd": 0.002}
     # three random-walk filters and a fourth with the slowest drift that also follows a rate
     assert law.drifts() == pytest.approx([0.001 / 3, 0.001, 0.003, 0.001 / 3])
@@ -114,7 +114,8 @@ def test_a_confirmed_step_is_corrected_at_once(steady, step, sign) -> None:
     assert decision.action in ("compensate", "limit")
     # at least the cautious share 1/(1+g_sd^2) of the step, never more than all of it
     moved = -sign * (decision.compensation_next - running)
-    assert step / (1 + 0.6**2) - 0.0011 <= moved <= step + 0.0003
+    g_sd = Robust.PARAMS["g_sd"].default
+    assert step / (1 + g_sd**2) - 0.0011 <= moved <= step + 0.0003
 
 
 @pytest.mark.parametrize("gain", [0.5, 2.0])

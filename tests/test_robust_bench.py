@@ -40,16 +40,16 @@ def _counts(text: str) -> dict[str, int]:
 
 # gain -> scenario -> bad parts after the first: robust told the events / not told / the bound
 WITH_EVENTS = {
-    None: _counts("0 2 1 0 2 1 3 2 8 0 1 1 3"),
-    0.5: _counts("0 1 2 0 2 3 3 3 10 1 1 2 6"),
-    1.0: _counts("0 2 1 0 2 1 1 1 8 0 1 1 3"),
-    2.0: _counts("0 3 1 0 1 2 2 2 9 1 0 1 3"),
+    None: _counts("0 2 1 0 2 2 3 1 7 0 1 1 3"),
+    0.5: _counts("0 1 2 0 2 3 3 3 11 1 1 2 6"),
+    1.0: _counts("0 2 1 0 2 2 2 2 7 0 1 1 3"),
+    2.0: _counts("0 2 1 0 1 1 1 1 12 0 0 1 3"),
 }
 PLAIN = {
-    None: _counts("0 2 1 0 2 1 3 2 8 0 3 2 6"),
-    0.5: _counts("0 1 2 0 2 3 3 3 10 1 5 3 7"),
-    1.0: _counts("0 2 1 0 2 1 1 1 8 0 3 2 6"),
-    2.0: _counts("0 3 1 0 1 2 2 2 9 1 2 2 6"),
+    None: _counts("0 2 1 0 2 2 3 1 7 0 3 2 6"),
+    0.5: _counts("0 1 2 0 2 3 3 3 11 1 5 3 7"),
+    1.0: _counts("0 2 1 0 2 2 2 2 7 0 3 2 6"),
+    2.0: _counts("0 2 1 0 1 1 1 1 12 0 3 2 6"),
 }
 BOUNDS = {
     None: _counts("0 2 1 0 2 1 2 1 9 0 3 2 6"),
@@ -60,13 +60,13 @@ BOUNDS = {
 # total bad parts after the first, every law (told the events; the peers ignore them)
 TOTALS = {
     None: {"none": 466, "smtilc": 50, "ptype": 59, "pdtype": 89, "ewma": 68, "dewma": 73,
-           "nullband": 57, "robust": 24},
+           "nullband": 57, "robust": 23},
     0.5: {"none": 466, "smtilc": 56, "ptype": 69, "pdtype": 63, "ewma": 87, "dewma": 69,
-          "nullband": 70, "robust": 34},
+          "nullband": 70, "robust": 35},
     1.0: {"none": 466, "smtilc": 50, "ptype": 53, "pdtype": 41, "ewma": 59, "dewma": 72,
-          "nullband": 51, "robust": 21},
+          "nullband": 51, "robust": 23},
     2.0: {"none": 466, "smtilc": 121, "ptype": 82, "pdtype": 686, "ewma": 73, "dewma": 174,
-          "nullband": 102, "robust": 25},
+          "nullband": 102, "robust": 23},
 }
 # where robust told the events has more bad parts than the best peer: (robust, best peer)
 MORE_WITH_EVENTS = {
@@ -74,10 +74,11 @@ MORE_WITH_EVENTS = {
     None: {"paper_impulse": (2, 1), "restart": (2, 1)},
     0.5: {},
     1.0: {"paper_impulse": (2, 1), "restart": (2, 1)},
-    2.0: {"paper_impulse": (3, 2)},
+    2.0: {},
 }
 # the same for robust not told the events; wheel_wear__queue=2: the three parts ground with the
-# worn-wheel program at each dressing, which a law that follows the wear cannot save
+# worn-wheel program at each dressing, which a law that follows the wear cannot save (the
+# causal bound has 6 there too; smtilc's 4 come from lagging the wear inside its dead band)
 MORE_PLAIN = {
     None: MORE_WITH_EVENTS[None] | {"wheel_wear__queue=2": (6, 4)},
     0.5: {"wheel_wear__queue=2": (7, 6)},
@@ -152,9 +153,6 @@ def test_against_the_causal_bound(results, gain) -> None:
     assert told["wheel_wear"] < bound["wheel_wear"]
     assert sum(told[n] for n in EVENTFUL) < sum(bound[n] for n in EVENTFUL)
     plain, limit = totals(limits)[WITHOUT_EVENTS], totals(limits)[BOUND]
-    # the goal, at most 1.25 times the bound, is met but at gain 2, by one part (docs/bench.md)
-    if gain == 2.0:
-        assert (plain, limit) == (31, 24)
-    else:
-        assert plain <= 1.25 * limit
+    # the goal: at most 1.25 times the bound at every gain (at gain 2 exactly: 30 against 24)
+    assert plain <= 1.25 * limit
     assert totals(laws)["robust"] <= 1.25 * limit

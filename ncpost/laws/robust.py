@@ -35,9 +35,13 @@ Why this shape (docs/bench.md has the measured figures):
 - Cautious control: the compensation minimises the expected squared error of the next part
   given the uncertainty of the gain, u = (g (desired - size) - cov(size, gain)) / (g^2 + var(g)).
   While the gain is only known to +/- g_sd, a correction is about 1 / (1 + g_sd^2) of the
-  certainty-equivalent one (0.74 for the default), which keeps the loop stable for a plant
+  certainty-equivalent one (0.55 for the default), which keeps the loop stable for a plant
   that moves anything from half to twice what the profile says; every move then tells the
-  filters more about the gain, and the corrections grow to the full amount.
+  filters more about the gain, and the corrections grow to the full amount. The prior is wide
+  (0.9) because a gain of 2, an axis that moves twice what the profile says (X in diameter
+  taken for radius), must not be a surprise: with 0.6 it was 1.7 sigma away and the first move
+  overshot by 47% (`--gain 2`: 31 bad parts against the causal bound's 24); with 0.9 by 10%.
+  Chosen on the fresh draws (docs/bench.md), where 0.9 is the best of 0.6-1.2.
 - Parts in the queue need no special care: the filters work on `measured - gain * applied`
   with the compensation each part was really ground with, and aim at the absolute size, so a
   part ground with an older program is never corrected twice (it only confirms the size).
@@ -137,7 +141,7 @@ class Robust(Law):
         "forget": Param(0.9, "how much of a filter's weight carries to the next part", gt=0,
                         le=1),
         "g": Param(1.0, "assumed plant gain: dimension per unit compensation", not_zero=True),
-        "g_sd": Param(0.6, "how well that gain is known at the start, 1 sigma", ge=0),
+        "g_sd": Param(0.9, "how well that gain is known at the start, 1 sigma", ge=0),
         "gate": Param(3.0, "re-measure a reading this many sigmas off the prediction", gt=0),
         "trend": Param(0.00005, "one more filter, with the slowest drift, whose size also "
                        "follows a rate; the rate's change per part, 1 sigma, mm; 0: no such "
