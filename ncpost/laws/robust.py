@@ -49,9 +49,10 @@ Why this shape (docs/bench.md has the measured figures):
 - No dead band of its own (`dead_band` 0, used instead of the profile's `law.e_lim`): a band
   exists to keep a law from chasing the scatter, and the filters already weigh it (a reading
   moves the estimate by its Kalman gain, not by its error). Holding a 3 um error on purpose
-  costs the part after it whenever the next jump adds 2 um; without the band `robust` has 30
-  bad parts on the suite instead of 42 (not told the events), and on the fresh draws (below in
-  docs/bench.md) fewer too. `--param dead_band=0.003` is the profile's band again.
+  costs the part after it whenever the next jump adds 2 um; without the band `robust` has 29
+  bad parts on the suite instead of 46 (not told the events; 30 against 42 with g_sd 0.6), and
+  on the fresh draws (docs/bench.md) fewer too. `--param dead_band=0.003` is the profile's band
+  again.
 
 It keeps every machine guarantee of the base: c_max per part, com_limit, X resolution,
 deterministic, and its state (nine floats per filter and one weight each) saves and restores
