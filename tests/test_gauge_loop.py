@@ -11,7 +11,7 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
-from gauge_loop import LoopLine, wait_for_counts
+from support.loop_line import LoopLine, wait_for_counts
 
 from ncpost.gauge.listener import Listener
 from ncpost.gauge.records import DC1, STX, format_line
