@@ -8,7 +8,7 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from test_gcode_linuxcnc import canonical, rs274  # noqa: F401 - a fixture
+from support.gcode import canonical
 
 from ncpost.cli import run
 from ncpost.profile import PROFILE_DIR
@@ -58,7 +58,7 @@ def test_each_section_moves_by_its_features_offset_exactly(dialect: str, tmp_pat
     assert code == 0 and stdout.encode() == expected
 
 
-def test_rs274_sees_each_features_moves_shifted_by_its_offset(rs274: str, tmp_path: Path,  # noqa: F811
+def test_rs274_sees_each_features_moves_shifted_by_its_offset(rs274: str, tmp_path: Path,
                                                               capsys) -> None:
     master = SAMPLES / MASTERS["linuxcnc"]
     out = tmp_path / "shifted.ngc"
