@@ -55,7 +55,7 @@ def _state_with_readings(state: Path, n: int) -> bytes:
 
 
 def _garbage(data: bytes) -> bytes:
-    return bytes(random.Random(1).randrange(256) for _ in range(len(data)))
+    return random.Random(1).randbytes(len(data))  # seeded garbage; one call, not one per byte
 
 
 def _truncated(data: bytes) -> bytes:
