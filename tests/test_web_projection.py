@@ -183,3 +183,19 @@ def test_a_write_body_is_accepted_whole_or_refused_with_a_reason(body):
         assert value is None or value == value.strip()
         assert value is None or value.encode("utf-8")  # storable: no lone surrogate
     assert all(fields[k] for k in ("by", "cause", "action"))
+
+
+@pytest.mark.parametrize(("law", "params", "band"), [
+    ("smtilc", {}, 0.003),  # the profile's law.e_lim
+    ("robust", {}, 0.0),  # robust holds in its own dead_band, 0 by default
+    ("robust", {"params.dead_band": 0.002}, 0.002),
+])
+def test_the_band_shown_is_the_one_the_law_holds_in(tmp_path, law, params, band) -> None:
+    from support.service import write_profile
+
+    from ncpost.profile import load_profile
+    from ncpost.web.feed import feature_specs
+
+    profile = load_profile(write_profile(tmp_path, law=law, law_params=params))
+    (spec,) = feature_specs(profile)
+    assert spec.e_lim == band

@@ -12,6 +12,7 @@ from typing import Any
 
 from ncpost.errors import BadInput
 from ncpost.fsutil import atomic_write_bytes, atomic_write_text
+from ncpost.laws import make_law
 from ncpost.sim.capability import Capability, WearCapability, capability, wear_capability
 
 CHART_SIZE_IN = (10.0, 6.0)
@@ -85,7 +86,8 @@ def _draw(top: Any, bottom: Any, run: Run) -> None:
     top.tick_params(labelbottom=False)
     d, t, e = run.desired, run.tolerance, run.e_lim
     top.axhspan(d - t, d + t, color="#d8f0d8", label=f"tolerance ±{t}")
-    top.axhspan(d - e, d + e, color="#b8e0b8", label=f"dead band ±{e}")
+    if e > 0:  # the law's own band (robust has none by default), not the profile's e_lim
+        top.axhspan(d - e, d + e, color="#b8e0b8", label=f"dead band ±{e}")
     top.axhline(d, color="#2a7a2a", linewidth=0.8)
     if run.uncompensated is not None:
         top.plot(run.parts, run.uncompensated, color="#1f5fbf", linewidth=1, marker=".",
@@ -281,14 +283,13 @@ def runs_from_state(state: Path, profile: object | None = None) -> list[Run]:
         for name in names:
             decisions = store.final_decisions(feature=name)
             feature = profile.feature_named(name) if name in known else None
-            law = feature.law if feature is not None else profile.law
             runs.append(Run(
                 parts=tuple(d.part for d in decisions),
                 measured=tuple(d.measured for d in decisions),
                 compensation=tuple(d.applied for d in decisions),
                 desired=feature.desired if feature else profile.process.desired,
                 tolerance=feature.tolerance if feature else profile.process.tolerance,
-                e_lim=law.e_lim,
+                e_lim=make_law(profile.for_feature(name) if feature else profile).dead_band(),
                 uncompensated=_uncompensated(Path(state), name, decisions),
                 alarms=tuple((a.part, a.kind) for a in alarms if a.part is not None
                              and a.feature in (None, name)),

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from ncpost.laws import make_law
 from ncpost.loop.store import Store
 from ncpost.profile import Profile
 from ncpost.web.projection import (
@@ -57,9 +58,11 @@ class Cursor:
 def feature_specs(profile: Profile) -> list[FeatureSpec]:
     """The features the page shows, first the profile's first. One place to teach [[feature]]."""
     features = getattr(profile, "features", None) or []
-    specs = [FeatureSpec(f.name, f.desired, f.tolerance, f.law.e_lim) for f in features]
+    # the band the law really holds in (robust's own dead_band, not the profile's e_lim)
+    specs = [FeatureSpec(f.name, f.desired, f.tolerance,
+                         make_law(profile.for_feature(f.name)).dead_band()) for f in features]
     return specs or [FeatureSpec(MAIN, profile.process.desired, profile.process.tolerance,
-                                 profile.law.e_lim)]
+                                 make_law(profile).dead_band())]
 
 
 class StoreFeed:
