@@ -27,12 +27,13 @@ def test_tool_x_in_file(tmp_path, table, tool, x):
 values = st.decimals(min_value=-10, max_value=10, places=4, allow_nan=False)
 
 
-@given(st.dictionaries(st.integers(1, 99), st.tuples(values, values, st.none() | values),
-                       max_size=5))
+@given(st.dictionaries(st.integers(1, 99),
+                       st.tuples(values, values, st.none() | values,
+                                 st.none() | st.integers(1, 10**6)), max_size=5))
 def test_state_round_trips_exactly(tmp_path_factory, tools):
     path = tmp_path_factory.mktemp("state") / "state.json"
-    state = {tool: ToolState(base=b, offset=o, written=b + o, pending=p)
-             for tool, (b, o, p) in tools.items()}
+    state = {tool: ToolState(base=b, offset=o, written=b + o, pending=p, part=k)
+             for tool, (b, o, p, k) in tools.items()}
     save_state(path, state)
     assert load_state(path) == state
     assert all(str(entry.base) in path.read_text() for entry in state.values())
@@ -40,3 +41,11 @@ def test_state_round_trips_exactly(tmp_path_factory, tools):
 
 def test_no_state_file_is_no_tool_taken_over(tmp_path):
     assert load_state(tmp_path / "missing.json") == {}
+
+
+def test_a_state_file_from_before_parts_were_kept_still_loads(tmp_path):
+    path = tmp_path / "state.json"
+    path.write_text('{"version": 1, "tools": {"3": {"base": "0.2500", "offset": "0.0010", '
+                    '"written": "0.2510", "pending": null}}}')
+    assert load_state(path) == {3: ToolState(Decimal("0.2500"), Decimal("0.0010"),
+                                             Decimal("0.2510"))}

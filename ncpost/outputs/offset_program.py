@@ -9,9 +9,13 @@ a crash or a repeated drop can never stack a correction (docs/outputs.md).
 
 from __future__ import annotations
 
+import hashlib
+from dataclasses import dataclass
 from decimal import Decimal
+from pathlib import Path
 
 from ncpost.errors import BadInput
+from ncpost.fsutil import atomic_write_bytes
 from ncpost.gcode.numbers import EXACT, places_needed
 from ncpost.outputs.forms import OffsetControl
 from ncpost.outputs.kinds import OffsetProgramOutput, fanuc_program_number
@@ -55,3 +59,28 @@ def render_offset_program(output: OffsetProgramOutput, offset: Decimal, resoluti
         # tape format: `%`, the program number, the blocks, the end, `%` (end of record)
         lines = ["%", number, *lines, "%"]
     return NEWLINE.join(lines).encode("ascii") + NEWLINE.encode("ascii")
+
+
+@dataclass(frozen=True)
+class Dropped:
+    name: str
+    sha256: str
+
+
+class OffsetProgramDrop:
+    """One feature's `offset-program` output: the program for a decision, into the job folder
+    atomically (a temp file renamed over it: the control never reads half a program)."""
+
+    def __init__(self, output: OffsetProgramOutput, resolution: Decimal, jobs: Path) -> None:
+        self.output = output
+        self.resolution = Decimal(resolution)
+        self.jobs = Path(jobs)
+
+    def render(self, offset: Decimal, header: str) -> bytes:
+        return render_offset_program(self.output, offset, self.resolution, header)
+
+    def apply(self, offset: Decimal, header: str) -> Dropped:
+        """Drop the program setting base + `offset`; the same decision drops the same bytes."""
+        data = self.render(offset, header)
+        atomic_write_bytes(self.jobs / self.output.file, data)
+        return Dropped(self.output.file, hashlib.sha256(data).hexdigest())

@@ -57,6 +57,7 @@ class ToolState:
     offset: Decimal
     written: Decimal  # the table value ncpost last confirmed (base + offset)
     pending: Decimal | None = None  # the value being written, until read back and committed
+    part: int | None = None  # the part the written value is for (the NCPOST header's PART)
 
     def ours(self) -> set[Decimal]:
         return {self.written} | ({self.pending} if self.pending is not None else set())
@@ -75,17 +76,20 @@ def load_state(path: Path) -> dict[int, ToolState]:
     if not path.exists():
         return {}
     raw = json.loads(path.read_text(encoding="utf-8"))
-    return {
-        int(tool): ToolState(**{key: None if value is None else Decimal(value)
-                                for key, value in fields.items()})
-        for tool, fields in raw["tools"].items()
-    }
+    return {int(tool): _tool_state(fields) for tool, fields in raw["tools"].items()}
+
+
+def _tool_state(fields: dict) -> ToolState:
+    part = fields.get("part")
+    values = {key: None if value is None else Decimal(value)
+              for key, value in fields.items() if key != "part"}
+    return ToolState(**values, part=None if part is None else int(part))
 
 
 def save_state(path: Path, tools: dict[int, ToolState]) -> None:
     document = {
         "version": STATE_VERSION,
-        "tools": {str(tool): {key: None if value is None else str(value)
+        "tools": {str(tool): {key: value if value is None or key == "part" else str(value)
                               for key, value in asdict(entry).items()}
                   for tool, entry in sorted(tools.items())},
     }
@@ -177,8 +181,9 @@ class ToolOffsetWriter:
                     f"tool table file {status.tool_table_file} has {in_file}: not settled")
             time.sleep(0.05)
 
-    def write(self, tool: int, offset: Decimal) -> WriteResult:
+    def write(self, tool: int, offset: Decimal, part: int | None = None) -> WriteResult:
         """Make the table's X of `tool` base + offset; waits (bounded) for an idle interpreter.
+        `part`: the part the value is for, kept in the state with it (a monitor's "done").
 
         Raises ToolOffsetError (with its fault) instead of writing when it cannot be done
         safely; the state is then unchanged except for a harmless `pending`."""
@@ -191,7 +196,7 @@ class ToolOffsetWriter:
             entry = self._known(tools, tool, current)
             target = entry.base + offset
             if current == target:
-                return self._commit(tools, tool, entry, offset, target, wrote=False)
+                return self._commit(tools, tool, entry, offset, target, part, wrote=False)
             tools[tool] = replace(entry, pending=target)
             save_state(self.state_path, tools)  # before the write: a crash leaves it "ours"
             try:
@@ -205,7 +210,7 @@ class ToolOffsetWriter:
             if self._after_control_write is not None:
                 self._after_control_write(tool, target)
             self._check_read_back(status, tool, target)
-            return self._commit(tools, tool, entry, offset, target, wrote=True)
+            return self._commit(tools, tool, entry, offset, target, part, wrote=True)
 
     def _file_x(self, path: Path | None, tool: int, target: Decimal,
                 timeout: float = 5.0) -> Decimal | None:
@@ -230,8 +235,8 @@ class ToolOffsetWriter:
                 f"T{tool}: wrote X offset {target}, LinuxCNC reads back {read_back}, "
                 f"its tool table file {status.tool_table_file} has {in_file}")
 
-    def _commit(self, tools, tool, entry, offset, target, *, wrote) -> WriteResult:
-        tools[tool] = ToolState(base=entry.base, offset=offset, written=target)
+    def _commit(self, tools, tool, entry, offset, target, part, *, wrote) -> WriteResult:
+        tools[tool] = ToolState(base=entry.base, offset=offset, written=target, part=part)
         save_state(self.state_path, tools)
         return WriteResult(tool=tool, base=entry.base, offset=offset, value=target, wrote=wrote)
 
@@ -241,6 +246,7 @@ class ToolOffsetWriter:
         status = self._idle_status(time.monotonic() + self.idle_timeout)
         current = self._table_x(status, tool)
         last = tools[tool].offset if tool in tools else Decimal(0) * self.resolution
-        tools[tool] = ToolState(base=current - last, offset=last, written=current)
+        part = tools[tool].part if tool in tools else None
+        tools[tool] = ToolState(base=current - last, offset=last, written=current, part=part)
         save_state(self.state_path, tools)
         return tools[tool]
