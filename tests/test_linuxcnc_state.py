@@ -1,11 +1,14 @@
 """The tool-offset writer's pure parts: the .tbl reader and the state file (no LinuxCNC)."""
 
+import subprocess
 from decimal import Decimal
+from pathlib import Path
 
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from ncpost.controls.linuxcnc.link import BRIDGE, SYSTEM_PYTHON
 from ncpost.controls.linuxcnc.offsets import ToolState, load_state, save_state, tool_x_in_file
 
 
@@ -49,3 +52,19 @@ def test_a_state_file_from_before_parts_were_kept_still_loads(tmp_path):
                     '"written": "0.2510", "pending": null}}}')
     assert load_state(path) == {3: ToolState(Decimal("0.2500"), Decimal("0.0010"),
                                              Decimal("0.2510"))}
+
+
+def test_the_bridge_keeps_stdout_for_its_answers(tmp_path):
+    """LinuxCNC's C library prints to fd 1 (seen: "No such file or directory" while NML came
+    up, read as an answer); after own_stdout() such text goes to stderr."""
+    if not Path(SYSTEM_PYTHON).exists():
+        pytest.skip("no system python")
+    code = ("import os, sys; sys.path.insert(0, sys.argv[1]); import bridge; "
+            "answers = bridge.own_stdout(); os.write(1, b'No such file or directory\\n'); "
+            "print('from print'); bridge.reply(answers, {'ok': True})")
+    done = subprocess.run([SYSTEM_PYTHON, "-c", code, str(BRIDGE.parent)], capture_output=True,
+                          text=True, timeout=60, env={"PATH": "/usr/bin:/bin"})
+    if "No module named 'linuxcnc'" in done.stderr:
+        pytest.skip("LinuxCNC's Python module is not installed")
+    assert done.stdout == '{"ok": true}\n'
+    assert "No such file or directory" in done.stderr and "from print" in done.stderr

@@ -173,7 +173,18 @@ def handle(request):
     return snapshot(status)
 
 
+def own_stdout():
+    """The answers' channel: the real stdout, kept for JSON lines only. LinuxCNC's C library
+    prints its own messages to fd 1 ("No such file or directory" while NML comes up): those
+    go to stderr, never between two answers."""
+    answers = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+    return answers
+
+
 def main():
+    answers = own_stdout()
     if EXPECTED_INI:
         use_nml_file_of(EXPECTED_INI)
     for line in sys.stdin:
@@ -181,18 +192,18 @@ def main():
             answer = {"ok": True, **handle(json.loads(line))}
         except ConnectionError as error:
             answer = {"ok": False, "kind": "unavailable", "error": str(error)}
-            reply(answer)
+            reply(answers, answer)
             return  # after a failed attach the module does not reconnect: ncpost starts anew
         except Refused as error:
             answer = {"ok": False, "kind": "refused", "error": str(error)}
         except Exception as error:  # noqa: BLE001 - one bad request must not end the bridge
             answer = {"ok": False, "kind": "error", "error": f"{type(error).__name__}: {error}"}
-        reply(answer)
+        reply(answers, answer)
 
 
-def reply(answer):
-    sys.stdout.write(json.dumps(answer) + "\n")
-    sys.stdout.flush()
+def reply(answers, answer):
+    answers.write(json.dumps(answer) + "\n")
+    answers.flush()
 
 
 if __name__ == "__main__":

@@ -94,7 +94,11 @@ class LinuxCNCLink:
         except (OSError, TimeoutError) as error:
             self.close()
             raise ControlUnavailable(f"LinuxCNC bridge failed: {error}") from error
-        answer = json.loads(line)
+        try:
+            answer = json.loads(line)
+        except json.JSONDecodeError:
+            self.close()  # not an answer: the bridge's channel is not to be trusted
+            raise ControlUnavailable(f"LinuxCNC bridge sent {line.strip()!r}") from None
         if answer["ok"]:
             return answer
         if answer["kind"] == "unavailable":

@@ -13,6 +13,7 @@ tool by the change of the offset only).
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import json
 import re
@@ -133,10 +134,22 @@ class ToolOffsetWriter:
         except ControlRefused as error:
             raise ToolOffsetError(OffsetFault.BUSY, str(error)) from error
 
-    def _table_x(self, status: ControlStatus, tool: int) -> Decimal:
-        if tool not in status.tool_x:
-            raise ToolOffsetError(OffsetFault.NO_TOOL, f"tool T{tool} is not in LinuxCNC's "
-                                  f"tool table {status.tool_table_file}")
+    def _table_x(self, status: ControlStatus, tool: int, timeout: float = 3.0) -> Decimal:
+        """The tool's X in `status`; a status without the tool is read again (bounded).
+
+        Seen under load, in a stat channel attached just after a G10 L1: an empty tool table
+        (and X 0 for a tool). A tool really missing stays missing, in the .tbl file too."""
+        deadline = time.monotonic() + timeout
+        while tool not in status.tool_x:
+            if time.monotonic() > deadline:
+                raise ToolOffsetError(OffsetFault.NO_TOOL, f"tool T{tool} is not in "
+                                      f"LinuxCNC's tool table {status.tool_table_file}")
+            time.sleep(0.05)
+            self.link.close()  # a new bridge: its own, fresh view of the tool data
+            try:
+                status = self.link.status()
+            except ControlUnavailable as error:
+                raise ToolOffsetError(OffsetFault.UNAVAILABLE, str(error)) from error
         return self._at_resolution(status.tool_x[tool])
 
     def _known(self, tools: dict[int, ToolState], tool: int, current: Decimal) -> ToolState:
@@ -159,8 +172,11 @@ class ToolOffsetWriter:
     def _settled_table_x(self, tool: int, reads: int = 3, timeout: float = 10.0) -> Decimal:
         """The table value as `reads` consecutive stat reads and the .tbl file agree on it.
 
-        Seen once under load on a fresh sim: one stat read showed 0 for a tool whose table
-        and file held ncpost's value; an operator's edit is stable, a glitch is not."""
+        Seen under load: a stat read showing 0 for a tool whose table and file held ncpost's
+        value; and, after LinuxCNC restarted, a bridge that attached while it came up reading
+        0 for good (the module maps the tool data once per process). So a read that
+        disagrees with the file is taken again by a new bridge process; an operator's edit is
+        stable, in the file too, a glitch is not."""
         deadline = time.monotonic() + timeout
         values: list[Decimal] = []
         while True:
@@ -179,6 +195,8 @@ class ToolOffsetWriter:
                     OffsetFault.MISMATCH,
                     f"T{tool}: LinuxCNC's stat channel reads {[str(v) for v in values]}, its "
                     f"tool table file {status.tool_table_file} has {in_file}: not settled")
+            if in_file is not None and self._at_resolution(in_file) != values[-1]:
+                self.link.close()  # the next read from a new bridge, with fresh mappings
             time.sleep(0.05)
 
     def write(self, tool: int, offset: Decimal, part: int | None = None) -> WriteResult:
@@ -229,6 +247,11 @@ class ToolOffsetWriter:
     def _check_read_back(self, status: ControlStatus, tool: int, target: Decimal) -> None:
         read_back = self._table_x(status, tool)
         in_file = self._file_x(status.tool_table_file, tool, target)
+        if read_back != target and in_file is not None and self._at_resolution(
+                in_file) == target:
+            # one stat read against the file: settle it before calling it a mismatch
+            with contextlib.suppress(ToolOffsetError):
+                read_back = self._settled_table_x(tool)
         if read_back != target or in_file is None or self._at_resolution(in_file) != target:
             raise ToolOffsetError(
                 OffsetFault.MISMATCH,

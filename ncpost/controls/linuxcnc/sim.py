@@ -84,6 +84,7 @@ class HeadlessSim:
         if os.geteuid() == 0:
             env["RTAPI_UID"] = "1"  # rtapi_app refuses to run as root
         env.pop("DISPLAY", None)
+        env.pop("PYTHONPATH", None)  # LinuxCNC's own Python scripts take Debian's modules
         return env
 
     def _take_lock(self) -> None:
