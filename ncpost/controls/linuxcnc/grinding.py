@@ -14,6 +14,7 @@ from pathlib import Path
 
 from ncpost.controls.linuxcnc.link import LinuxCNCLink
 
+COMMAND_TIMEOUT = 60.0
 DWELL = re.compile(r"^\s*(?:N\d+\s*)?G0*4(?!\d)", re.IGNORECASE)
 
 
@@ -41,7 +42,9 @@ class LinuxCNCGrinding:
 
     def _finish_x(self, path: Path, text: str) -> Decimal:
         started = time.monotonic()
-        x, _ = self.link.run_and_sample(path, finish_pass_line(text))
+        # 60 s for LinuxCNC to take the program (mode switch, open, run): on a loaded machine
+        # the sim's task took longer than the link's default 10 s before the first part
+        x, _ = self.link.run_and_sample(path, finish_pass_line(text), timeout=COMMAND_TIMEOUT)
         self.seconds.append(time.monotonic() - started)
         if x is None:
             raise RuntimeError(f"LinuxCNC never rested at the finishing pass of {path}")
