@@ -172,3 +172,17 @@ def test_linuxcnc_stopped_is_an_error_and_the_next_write_works_when_it_is_back(
         sim.start()
     assert writer.write(TOOL, Decimal("0.0022")).value == base + Decimal("0.0022")
     assert table_x(link) == file_x(sim) == base + Decimal("0.0022")
+
+
+def test_an_rs274_run_beside_linuxcnc_leaves_its_tool_table_alone(sim, link, tmp_path):
+    """LinuxCNC keeps its tool table in $HOME/.tool.mmap; rs274 (the tests' oracle, run with
+    the user's HOME) wrote its own there and the running LinuxCNC then showed X 0."""
+    rs274 = require_tool("rs274")
+    writer = ToolOffsetWriter(link, tmp_path / "state.json", RESOLUTION)
+    value = writer.write(TOOL, Decimal("0.0123")).value
+    program = tmp_path / "p.ngc"
+    program.write_text("G21 G90\nT3 M6 G43\nG0 X1\nM2\n")
+    subprocess.run([rs274, "-g", str(program)], capture_output=True, timeout=60, check=True)
+    with LinuxCNCLink(ini=sim.ini) as fresh:
+        assert fresh.status().tool_x[TOOL].quantize(RESOLUTION) == value
+    assert writer.write(TOOL, Decimal("0.0123")).wrote is False  # still ours, no false alarm

@@ -58,6 +58,27 @@ class ControlStatus:
         )
 
 
+def running_linuxcnc_home(proc: Path = Path("/proc")) -> str | None:
+    """HOME of the running LinuxCNC's task (`milltask`), None when none runs or it cannot be
+    read.
+
+    LinuxCNC 2.9 keeps the tool table the stat channel shows in `$HOME/.tool.mmap`, a file
+    every process of that HOME maps; the bridge must map the running LinuxCNC's. (Another
+    program linked with LinuxCNC's tool data, `rs274` say, run with the same HOME, writes its
+    own table into that file: the headless sim has a HOME of its own.)"""
+    for entry in proc.glob("[0-9]*"):
+        try:
+            if (entry / "comm").read_text().strip() != "milltask":
+                continue
+            environ = (entry / "environ").read_bytes().split(b"\0")
+        except OSError:
+            continue
+        for item in environ:
+            if item.startswith(b"HOME="):
+                return item[5:].decode(errors="surrogateescape")
+    return None
+
+
 class LinuxCNCLink:
     """Talks to the LinuxCNC whose INI is `ini` (for its NML file), or to the default one."""
 
@@ -71,6 +92,9 @@ class LinuxCNCLink:
             raise ControlUnavailable(f"{SYSTEM_PYTHON} not found (LinuxCNC's Python)")
         env = dict(os.environ)
         env.pop("PYTHONPATH", None)  # the venv's paths must not shadow Debian's modules
+        home = running_linuxcnc_home()
+        if home is not None:  # where the running LinuxCNC keeps its tool data (.tool.mmap)
+            env["HOME"] = home
         if self.ini:
             env["NCPOST_LINUXCNC_INI"] = str(self.ini.resolve())
         return subprocess.Popen(

@@ -84,6 +84,11 @@ class HeadlessSim:
         if os.geteuid() == 0:
             env["RTAPI_UID"] = "1"  # rtapi_app refuses to run as root
         env.pop("DISPLAY", None)
+        # its own HOME: LinuxCNC keeps its tool table in $HOME/.tool.mmap, which any other
+        # program of LinuxCNC's run with the same HOME (rs274, another sim) would overwrite
+        home = self.folder / "home"
+        home.mkdir(exist_ok=True)
+        env["HOME"] = str(home)
         env.pop("PYTHONPATH", None)  # LinuxCNC's own Python scripts take Debian's modules
         return env
 
