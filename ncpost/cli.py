@@ -709,6 +709,10 @@ def demo(
     control: Annotated[str, typer.Option(
         help="simulated, or linuxcnc: a headless LinuxCNC executes every part's program "
              "(docs/linuxcnc.md)")] = "simulated",
+    output: Annotated[str, typer.Option(
+        help="program: the service drops each rewritten program; tool-offset (with --control "
+             "linuxcnc): it keeps the wheel's X offset in LinuxCNC's tool table and LinuxCNC "
+             "runs the released master")] = "program",
 ) -> None:
     """The whole loop on a simulated grinder: emulated gauge, `ncpost serve`, run chart."""
     from rich.console import Console
@@ -720,7 +724,7 @@ def demo(
     console = Console(stderr=as_json)
     listen = _listen(http, None)
     run = Demo(scenario=scenario, law=law, parts=parts, speed=speed, noise=noise, seed=seed,
-               keep=keep, chart=chart, http=listen, control=control)
+               keep=keep, chart=chart, http=listen, control=control, output=output)
     # SIGTERM unwinds like Ctrl-C, so the service is stopped and the folders go
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     console.print(f"demo folders: {rich_text(run.folder)}")

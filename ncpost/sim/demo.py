@@ -58,6 +58,12 @@ UNCOMPENSATED_FILE = "uncompensated.csv"  # sidecar in the state folder that `re
 # the profile each control's demo runs: the same process, the program in the control's dialect
 CONTROL_PROFILES = {"simulated": DEFAULT_PROFILE_NAME, "linuxcnc": "insert_grinder_linuxcnc"}
 FEATURES_PROFILE = "stepped_shaft_fanuc"  # a scenario of several features: its machine
+# Where the service puts each correction (--output): a rewritten program in the job folder, or
+# the wheel's X offset in LinuxCNC's tool table while LinuxCNC runs the released master as is.
+DEMO_OUTPUTS = ("program", "tool-offset")
+TOOL_OFFSET_MASTER = "insert_35deg_linuxcnc_tool.ngc"  # the released master: T1 M6 G43
+DEMO_TOOL = 1
+DEMO_FEATURE = "main"
 
 
 def scenario_path(name: str) -> Path:
@@ -127,6 +133,7 @@ class DemoResult:
     seconds_per_part: float | None = None  # LinuxCNC: mean wall time of one program run
     # a scenario of several features: each feature's own result (this one is the first's)
     features: dict[str, DemoResult] = field(default_factory=dict)
+    output: str = "program"  # or "tool-offset" (DEMO_OUTPUTS)
 
     def to_dict(self) -> dict[str, Any]:
         return {
@@ -139,6 +146,7 @@ class DemoResult:
             "control": self.control, "seconds_per_part": self.seconds_per_part,
             **({"features": {name: r.to_dict() for name, r in self.features.items()}}
                if self.features else {}),
+            "output": self.output,
         }
 
 
@@ -159,7 +167,8 @@ class Demo:
 
     def __init__(self, *, scenario: str, law: str, parts: int | None, speed: float,
                  noise: float, seed: int, keep: bool, chart: Path,
-                 http: str | None = None, control: str = "simulated") -> None:
+                 http: str | None = None, control: str = "simulated",
+                 output: str = "program") -> None:
         if not speed > 0 or speed == float("inf"):
             raise BadInput("--speed must be a number > 0", key="--speed")
         if not noise >= 0 or noise == float("inf"):
@@ -168,7 +177,13 @@ class Demo:
         if control not in CONTROL_PROFILES:
             raise BadInput(f"--control must be one of {', '.join(CONTROL_PROFILES)} "
                            f"(got {control!r})", key="--control")
-        self.control = control
+        if output not in DEMO_OUTPUTS:
+            raise BadInput(f"--output must be one of {', '.join(DEMO_OUTPUTS)} "
+                           f"(got {output!r})", key="--output")
+        if output == "tool-offset" and control != "linuxcnc":
+            raise BadInput("--output tool-offset needs --control linuxcnc (the tool table is "
+                           "LinuxCNC's)", key="--output")
+        self.control, self.output = control, output
         from ncpost.laws import make_law
         from ncpost.sim.bench import plant_of
 
@@ -233,6 +248,14 @@ class Demo:
         data["gauge"].pop("trigger", None)  # request mode's trigger (the LinuxCNC profile's)
         data["service"].update(inbox="inbox", jobs="jobs", state="state")
         data["process"]["queue"] = self.queue
+        if self.output == "tool-offset":
+            master = (shipped.parent / data["nc"]["master"]).resolve().with_name(
+                TOOL_OFFSET_MASTER)
+            data["nc"]["master"] = master.name
+            data["feature"] = [{
+                "name": DEMO_FEATURE, "desired": data["process"]["desired"],
+                # the demo's sim, beside the profile (HeadlessSim(folder / "linuxcnc"))
+                "output": {"kind": "linuxcnc", "tool": DEMO_TOOL, "ini": "linuxcnc/sim.ini"}}]
         return data, master
 
     def run(self, progress: Any = None) -> DemoResult:
@@ -266,6 +289,8 @@ class Demo:
             raise BadInput(f"--control linuxcnc: {error}", key="--control") from error
         with contextlib.closing(sim), LinuxCNCLink(ini=sim.ini) as link:
             link.feed_override(100.0)  # the sim's MAX_FEED_OVERRIDE: the dwell stays real
+            if self.output == "tool-offset":
+                link.mdi(f"T{DEMO_TOOL} M6 G43")  # the wheel is mounted before the batch
             machine = LinuxCNCGrinding(link, self.master, program,
                                        Decimal(str(self.profile.axis.resolution)))
             grinder.shift_measure = machine.shift_of
@@ -339,7 +364,7 @@ class Demo:
         result = self._result(ground)
         if machine is None:
             return result
-        return replace(result, control=self.control,
+        return replace(result, control=self.control, output=self.output,
                        seconds_per_part=sum(machine.seconds) / len(machine.seconds))
 
     def _run_features(self, program: Path, progress: Any) -> DemoResult:
@@ -437,7 +462,10 @@ class Demo:
             raise RuntimeError(f"ncpost serve stopped (exit {service.returncode}):\n{tail}")
 
     def _wait_decided(self, program: Path, part: int, service: subprocess.Popen) -> str:
-        """The program for `part` once the service has dropped it; stops if the service does."""
+        """The program for `part` once the service has dropped it; stops if the service does.
+        With the tool-offset output: the master, once the tool table holds `part`'s value."""
+        if self.output == "tool-offset":
+            return self._wait_tool_offset(part, service)
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline:
             self._check_alive(service)
@@ -449,6 +477,22 @@ class Demo:
                 pass
             time.sleep(0.005)
         raise TimeoutError(f"the service did not drop the program for part {part} in time")
+
+    def _wait_tool_offset(self, part: int, service: subprocess.Popen) -> str:
+        from ncpost.controls.linuxcnc.offsets import load_state
+        from ncpost.outputs.linuxcnc import state_file
+
+        path = state_file(self.folder / "state", DEMO_FEATURE)
+        deadline = time.monotonic() + 60  # a write waits for LinuxCNC's idle interpreter
+        while time.monotonic() < deadline:
+            self._check_alive(service)
+            with contextlib.suppress(FileNotFoundError, ValueError):
+                entry = load_state(path).get(DEMO_TOOL)
+                if entry is not None and entry.pending is None and (entry.part or 0) >= part:
+                    return self.master.read_text(encoding="utf-8")
+            time.sleep(0.005)
+        raise TimeoutError(f"the service did not write tool T{DEMO_TOOL}'s offset for part "
+                           f"{part} in time")
 
     def _result(self, ground: list[float]) -> DemoResult:
         """The summary of the parts as they really are (as the replay counts), the chart of what
