@@ -38,6 +38,11 @@ class AlarmKind(StrEnum):
     PART_JUMP = "part_jump"
     STATE_MISMATCH = "state_mismatch"
     PLANT_LINK = "plant_link"
+    # the linuxcnc output (ncpost.outputs.sinks)
+    CONTROL_UNAVAILABLE = "control_unavailable"
+    CONTROL_BUSY = "control_busy"
+    TOOL_TABLE_EDITED = "tool_table_edited"
+    CONTROL_REFUSED = "control_refused"
 
 
 # What each alarm kind means, for the docs and the operator's message.
@@ -69,6 +74,15 @@ KINDS: dict[AlarmKind, str] = {
                               "adopt` or `ncpost state reset`",
     AlarmKind.PLANT_LINK: "the MQTT broker cannot be reached: messages wait in the state; "
                           "compensation goes on",
+    AlarmKind.CONTROL_UNAVAILABLE: "the control (LinuxCNC) cannot be reached: the tool offset "
+                                   "is written once it is back (retried with backoff)",
+    AlarmKind.CONTROL_BUSY: "the control's interpreter stayed busy for the output's "
+                            "idle_timeout: the tool offset is written once it is idle",
+    AlarmKind.TOOL_TABLE_EDITED: "the tool table shows an X offset ncpost did not write (an "
+                                 "operator's edit): holding until `ncpost resume`, which "
+                                 "takes the operator's value as the new base",
+    AlarmKind.CONTROL_REFUSED: "the control refused the tool offset, read back another value, "
+                               "or has no such tool: holding until `ncpost resume`",
 }
 
 

@@ -33,7 +33,7 @@ from ncpost.loop.alarms import AlarmKind, clear_alarms, raise_alarm, sync_alarm_
 from ncpost.loop.archive import ARCHIVE, Archive
 from ncpost.loop.config import ServiceConfig
 from ncpost.loop.decide import Decider, Outcome, Policy, applied_for, committed_law_state
-from ncpost.loop.drop import Body, Dropper, drop_program, feature_rows
+from ncpost.loop.drop import Body, drop_program, feature_rows
 from ncpost.loop.event_intake import EventFile
 from ncpost.loop.events import DecisionMade, Event, EventApplied
 from ncpost.loop.history import CONFIRMED_PART, StoreHistory
@@ -46,6 +46,7 @@ from ncpost.loop.records import BadFile, Record
 from ncpost.loop.sinks import AlarmFileSink, LogSink, Publisher, Sink
 from ncpost.loop.statecheck import disagreement, fresh_state, job_program, record_mismatch
 from ncpost.loop.store import NewAlarm, NewEvent, Reading, ReadingStatus, Store, now
+from ncpost.outputs.sinks import job_dropper
 
 Remeasurer = Callable[[int, float], "Path | None"]
 
@@ -111,8 +112,9 @@ class Service:
         self.archive = Archive(config.state, config.inbox, log)
         self.intake = Intake(config, log)
         self.watcher = self.intake.watcher
-        self.dropper = Dropper(self.profile, config.jobs, self.master, self.store,
-                               self.transaction, log, clock)
+        # the job folder's output: the rewritten program, or a feature's (ncpost.outputs)
+        self.dropper = job_dropper(self.profile, config.jobs, self.master, self.store,
+                                   self.transaction, log, clock)
         # `outputs`: more sinks (an offset file, ...), told after the log, before the drop
         self.publisher = Publisher([*default_sinks(log), *outputs, self.dropper], self.store,
                                    log, clock)

@@ -89,11 +89,15 @@ def _toml_value(value: Any) -> str:
         return repr(value)
     if isinstance(value, list | tuple):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if isinstance(value, dict):  # an inline table ([[feature]] as `feature = [{...}]`)
+        return "{" + ", ".join(f"{k} = {_toml_value(v)}" for k, v in value.items()
+                               if v is not None) + "}"
     return json.dumps(str(value))
 
 
 def dump_toml(data: dict[str, Any]) -> str:
-    """Enough TOML for a profile: tables of scalars and arrays of scalars, nested."""
+    """Enough TOML for a profile: tables of scalars and arrays (of scalars or inline tables),
+    nested."""
     lines: list[str] = []
 
     def tables(value: Any) -> bool:  # an array of tables ([[feature]])
@@ -249,8 +253,7 @@ class Demo:
         data["service"].update(inbox="inbox", jobs="jobs", state="state")
         data["process"]["queue"] = self.queue
         if self.output == "tool-offset":
-            master = (shipped.parent / data["nc"]["master"]).resolve().with_name(
-                TOOL_OFFSET_MASTER)
+            master = master.with_name(TOOL_OFFSET_MASTER)
             data["nc"]["master"] = master.name
             data["feature"] = [{
                 "name": DEMO_FEATURE, "desired": data["process"]["desired"],

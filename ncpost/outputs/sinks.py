@@ -1,0 +1,224 @@
+"""The feature outputs as the service's job-folder sink: what `ncpost serve` does with each
+committed decision when the feature's output is not a rewritten program.
+
+Both outputs are the loop's `Dropper` (ncpost.loop.drop) with another `drop`: they keep its
+exactly-once rule (the store says which decision is in force: pending until done, then
+dropped; a pending one is done again after a crash or a failure, with backoff) and its alarms.
+
+- `offset-program`: the program that sets the offset to base + offset, into the job folder
+  atomically. A pure function of the decision, so a repeat writes the same bytes.
+- `linuxcnc`: the tool's X offset in LinuxCNC's tool table through `ToolOffsetOutput`. LinuxCNC
+  down or busy: an alarm, and the write is retried until it works (the alarm then clears). An
+  operator's edit, a refused write or a missing tool: an alarm that holds; after `ncpost
+  resume` the operator's value is adopted as the new base and writing goes on.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from decimal import Decimal
+from pathlib import Path
+from typing import ClassVar
+
+from ncpost.controls.linuxcnc.offsets import OffsetFault, ToolOffsetError
+from ncpost.errors import BadInput
+from ncpost.gcode import header_comment
+from ncpost.gcode.base import handler_class
+from ncpost.laws import dec
+from ncpost.loop.alarms import AlarmKind, raise_alarm
+from ncpost.loop.drop import Dropper, Transaction
+from ncpost.loop.events import Event, ProgramDropped
+from ncpost.loop.master import MasterWatch
+from ncpost.loop.store import DecisionRow, DropStatus, NewAlarm, Store
+from ncpost.outputs.kinds import LinuxCNCOutput, OffsetProgramOutput
+from ncpost.outputs.linuxcnc import HOLDING_FAULTS, ToolOffsetOutput, state_file
+from ncpost.outputs.offset_program import OffsetProgramDrop, offset_value
+from ncpost.outputs.registry import OutputKind
+from ncpost.profile import Feature, Profile
+
+ALARM_OF_FAULT = {
+    OffsetFault.UNAVAILABLE: AlarmKind.CONTROL_UNAVAILABLE,
+    OffsetFault.BUSY: AlarmKind.CONTROL_BUSY,
+    OffsetFault.OPERATOR_EDIT: AlarmKind.TOOL_TABLE_EDITED,
+    OffsetFault.MISMATCH: AlarmKind.CONTROL_REFUSED,
+    OffsetFault.NO_TOOL: AlarmKind.CONTROL_REFUSED,
+}
+CONTROL_ALARMS = tuple(dict.fromkeys(ALARM_OF_FAULT.values()))
+
+
+@dataclass(frozen=True)
+class ToolOffsetWritten(Event):
+    """The tool table holds base + offset for the part (read back, committed)."""
+
+    LOG: ClassVar[str] = "tool_offset"
+    part: int
+    feature: str
+    tool: int
+    base: str
+    offset: str
+    value: str
+    wrote: bool  # False: the table already held it (a repeat after a crash, or a restart)
+
+
+def feature_header(dialect: str, part: int, com: Decimal, offset: Decimal, law: str,
+                   feature: str) -> str:
+    """The NCPOST header line with `FEATURE=<name>`, in the dialect's comment syntax."""
+    line = header_comment(dialect, part, com, offset, law)  # checks part, law, numbers
+    before, _, after = handler_class(dialect).comment_format.partition("{}")
+    inner = line[len(before):len(line) - len(after)]
+    return handler_class(dialect).comment(f"{inner} FEATURE={feature}")
+
+
+class _FeatureDropper(Dropper):
+    """A Dropper whose output is a feature's: no master is rewritten or checked."""
+
+    def __init__(self, profile: Profile, feature: Feature, jobs: Path, master: MasterWatch,
+                 store: Store, transaction: Transaction, log: Callable[..., None],
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        super().__init__(profile, jobs, master, store, transaction, log, clock)
+        self.feature = feature
+
+    def next_part(self, decision: DecisionRow) -> int:
+        return decision.part + 1 + self.profile.process.queue
+
+    def check_master(self) -> None:
+        """The master is not rewritten for this output: nothing to check."""
+
+    def drop_reset(self) -> None:
+        """`ncpost state reset` needs no master program here: the next decision sets it."""
+
+    def _held(self) -> bool:
+        return any(a.kind == AlarmKind.STATE_MISMATCH for a in self.store.holding())
+
+    def _done(self, decision: DecisionRow, events: list[Event], program: str,
+              sha256: str | None, *cleared: AlarmKind) -> None:
+        def body() -> list[Event]:
+            self.store.set_drop(decision.id, DropStatus.DROPPED, program=program,
+                                sha256=sha256, in_force=decision.compensation_next)
+            self.store.supersede_pending(decision.id)
+            return [*self._clear(*cleared), *events]
+
+        self.transaction(body)
+        self._retry_at = None
+        self._backoff = self.profile.service.drop_retry_min
+
+
+class OffsetProgramDropper(_FeatureDropper):
+    """`offset-program`: each decision's offset program into the job folder, exactly once."""
+
+    name = "offset_program"
+
+    def __init__(self, *args, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        output = self.feature.output
+        assert isinstance(output, OffsetProgramOutput)
+        self.output = OffsetProgramDrop(output, Decimal(str(self.profile.axis.resolution)),
+                                        self.jobs)
+
+    def drop(self, decision: DecisionRow) -> None:
+        if self._held():
+            return
+        started = time.monotonic()
+        header = feature_header(self.output.output.control, self.next_part(decision),
+                                dec(decision.compensation_next), decision.offset_next,
+                                decision.law_state["law"], self.feature.name)
+        try:
+            dropped = self.output.apply(decision.offset_next, header)
+        except OSError as exc:
+            why = f"{self.jobs}: cannot write the offset program: {exc.strerror or exc}"
+            self._failed(decision, DropStatus.PENDING, AlarmKind.JOBS_UNWRITABLE, why)
+            return
+        ms = round(1000 * (time.monotonic() - started), 2)
+        event = ProgramDropped(decision.part, dropped.name, dropped.sha256,
+                               str(decision.offset_next), ms)
+        self._done(decision, [event], dropped.name, dropped.sha256, AlarmKind.JOBS_UNWRITABLE)
+
+
+class ToolOffsetDropper(_FeatureDropper):
+    """`linuxcnc`: each decision's base + offset into LinuxCNC's tool table, exactly once."""
+
+    name = "linuxcnc"
+
+    def __init__(self, *args, output: ToolOffsetOutput | None = None, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        config = self.feature.output
+        assert isinstance(config, LinuxCNCOutput)
+        folder = Path(self.profile.source).parent if self.profile.source else None
+        self.output = output or ToolOffsetOutput(
+            config, Decimal(str(self.profile.axis.resolution)),
+            state_file(self.store.state_dir, self.feature.name), profile_folder=folder)
+        self._holding_alarm: int | None = None  # the hold this output raised, by alarm id
+
+    def drop(self, decision: DecisionRow) -> None:
+        if self._held() or self._still_held():
+            return
+        try:
+            result = self.output.apply(self.next_part(decision), decision.offset_next)
+        except ToolOffsetError as exc:
+            self._fault(decision, exc)
+            return
+        event = ToolOffsetWritten(decision.part, self.feature.name, result.tool,
+                                  str(result.base), str(result.offset), str(result.value),
+                                  result.wrote)
+        self._done(decision, [event], f"linuxcnc:T{result.tool}", None, *CONTROL_ALARMS)
+
+    def _still_held(self) -> bool:
+        """Our hold is open until resumed; once resumed, the operator's value is adopted."""
+        if self._holding_alarm is None:
+            edited = self.store.uncleared(AlarmKind.TOOL_TABLE_EDITED)
+            refused = self.store.uncleared(AlarmKind.CONTROL_REFUSED)
+            open_hold = edited or refused
+            if open_hold is None:
+                return False
+            self._holding_alarm = open_hold.id  # raised before a restart
+        held = [a for a in self.store.holding() if a.id == self._holding_alarm]
+        if held:
+            return True
+        try:
+            self.output.adopt()
+        except ToolOffsetError as exc:
+            self.log("tool_offset_adopt_failed", detail=str(exc))
+            return True  # tried again at the next retry
+        self.log("tool_offset_adopted", tool=self.output.tool,
+                 base=str(self.output.state().base))
+        self._holding_alarm = None
+        return False
+
+    def _fault(self, decision: DecisionRow, exc: ToolOffsetError) -> None:
+        kind = ALARM_OF_FAULT[exc.fault]
+        self._failed(decision, DropStatus.PENDING, kind, str(exc))
+        if exc.fault in HOLDING_FAULTS:
+            alarm = self.store.uncleared(kind)
+            self._holding_alarm = alarm.id if alarm is not None else None
+
+    def _raise(self, kind: AlarmKind, why: str, part: int | None) -> list[Event]:
+        stops = kind in (AlarmKind.TOOL_TABLE_EDITED, AlarmKind.CONTROL_REFUSED) or (
+            kind in self.profile.service.hold_on)
+        return raise_alarm(self.store, NewAlarm(kind, why, part, stops))
+
+
+def job_dropper(profile: Profile, jobs: Path, master: MasterWatch, store: Store,
+                transaction: Transaction, log: Callable[..., None],
+                clock: Callable[[], float] = time.monotonic) -> Dropper:
+    """The job-folder sink for the profile's outputs: the rewritten program, or the one
+    feature's offset program or LinuxCNC tool offset."""
+    others = [f for f in profile.features if f.output.kind != OutputKind.PROGRAM]
+    if not others:
+        return Dropper(profile, jobs, master, store, transaction, log, clock)
+    if len(profile.features) > 1:
+        raise BadInput("ncpost serve takes a linuxcnc or offset-program output only for a "
+                       "profile with one [[feature]] (for now)",
+                       source=profile.source, key=f"feature.{others[0].name}.output.kind")
+    feature = others[0]
+    if isinstance(feature.output, OffsetProgramOutput):
+        try:  # a base finer than the resolution: refused at start, not at the first part
+            offset_value(feature.output, Decimal(0), Decimal(str(profile.axis.resolution)))
+        except BadInput as exc:
+            raise BadInput(exc.problem, source=profile.source,
+                           key=f"feature.{feature.name}.output.base") from None
+        cls: type[_FeatureDropper] = OffsetProgramDropper
+    else:
+        cls = ToolOffsetDropper
+    return cls(profile, feature, jobs, master, store, transaction, log, clock)
