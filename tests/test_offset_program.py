@@ -21,7 +21,6 @@ from hypothesis import strategies as st
 
 from ncpost.errors import BadInput
 from ncpost.gcode import header_comment
-from ncpost.gcode.base import handler_class
 from ncpost.gcode.program_end import missing_end
 from ncpost.outputs import load_output
 from ncpost.outputs.forms import FORMS
@@ -33,11 +32,7 @@ DATA = ROOT / "tests" / "data" / "offset_programs"
 
 def _header(control: str, part: int, com: str, offset: str, law: str,
             feature: str | None = None) -> str:
-    if feature is None:
-        return header_comment(control, part, Decimal(com), Decimal(offset), law)
-    # the features header line: NCPOST PART=.. COM=.. OFFSET=.. LAW=.. FEATURE=<name>
-    return handler_class(control).comment(
-        f"NCPOST PART={part} COM={com} OFFSET={offset} LAW={law} FEATURE={feature}")
+    return header_comment(control, part, Decimal(com), Decimal(offset), law, feature=feature)
 
 
 CASES = [

@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pytest
 
+from ncpost.gcode import header_comment
 from ncpost.outputs import load_output
 from ncpost.outputs.offset_program import render_offset_program
-from ncpost.outputs.sinks import feature_header
 from tests.support.service import MASTER, Serve, history, record_text, wait_until, write_record
 
 OUTPUT = {"kind": "offset-program", "control": "fanuc", "type": "x-wear", "number": 3,
@@ -48,8 +48,8 @@ desired = 9.435
 
 def expected(decision: dict) -> bytes:
     offset = Decimal(str(decision["offset_next"])).quantize(Decimal("0.0001"))
-    header = feature_header("fanuc", decision["part"] + 1, Decimal(str(
-        decision["compensation_next"])), offset, "smtilc", "flank")
+    header = header_comment("fanuc", decision["part"] + 1, Decimal(str(
+        decision["compensation_next"])), offset, "smtilc", feature="flank")
     return render_offset_program(load_output(OUTPUT, "o"), offset, Decimal("0.0001"), header)
 
 

@@ -25,7 +25,6 @@ from typing import ClassVar
 from ncpost.controls.linuxcnc.offsets import OffsetFault, ToolOffsetError
 from ncpost.errors import BadInput
 from ncpost.gcode import header_comment
-from ncpost.gcode.base import handler_class
 from ncpost.laws import dec
 from ncpost.loop.alarms import AlarmKind, raise_alarm
 from ncpost.loop.drop import Dropper, Transaction
@@ -60,15 +59,6 @@ class ToolOffsetWritten(Event):
     offset: str
     value: str
     wrote: bool  # False: the table already held it (a repeat after a crash, or a restart)
-
-
-def feature_header(dialect: str, part: int, com: Decimal, offset: Decimal, law: str,
-                   feature: str) -> str:
-    """The NCPOST header line with `FEATURE=<name>`, in the dialect's comment syntax."""
-    line = header_comment(dialect, part, com, offset, law)  # checks part, law, numbers
-    before, _, after = handler_class(dialect).comment_format.partition("{}")
-    inner = line[len(before):len(line) - len(after)]
-    return handler_class(dialect).comment(f"{inner} FEATURE={feature}")
 
 
 class _FeatureDropper(Dropper):
@@ -121,9 +111,9 @@ class OffsetProgramDropper(_FeatureDropper):
         if self._held():
             return
         started = time.monotonic()
-        header = feature_header(self.output.output.control, self.next_part(decision),
+        header = header_comment(self.output.output.control, self.next_part(decision),
                                 dec(decision.compensation_next), decision.offset_next,
-                                decision.law_state["law"], self.feature.name)
+                                decision.law_state["law"], feature=self.feature.name)
         try:
             dropped = self.output.apply(decision.offset_next, header)
         except OSError as exc:
