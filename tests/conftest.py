@@ -1,13 +1,30 @@
+import contextlib
 import os
 import shutil
+import signal
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 ROOT = Path(__file__).resolve().parent.parent
 DATA = ROOT / "ncpost" / "data"
+
+# With PYTHONDONTWRITEBYTECODE set (this container sets it), every Python process the suite
+# starts (hundreds of `ncpost` runs) compiled ncpost from source, and pytest re-rewrote the
+# test modules on every run: about 0.2 s of CPU a process and 9 s a collection. The suite keeps
+# byte code in the (ignored) __pycache__ folders instead; it changes nothing the tests check.
+sys.dont_write_bytecode = False
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+
+# A shared, loaded machine stalls a process for seconds now and then: Hypothesis's per-example
+# deadline and its slow-generation health check then fail a property that holds. Counts stay
+# as each test sets them; a failure prints the blob that reproduces it.
+settings.register_profile("ncpost", deadline=None, print_blob=True,
+                          suppress_health_check=[HealthCheck.too_slow])
+settings.load_profile("ncpost")
 
 
 def run_ncpost(*args: str, cwd: Path | None = None, timeout: float = 120, **kw):
@@ -26,3 +43,75 @@ def require_tool(name: str) -> str:
             pytest.fail(f"{name} is required in CI but not installed")
         pytest.skip(f"{name} not installed (run tools/setup as root)")
     return path
+
+
+@pytest.fixture
+def cli(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch):
+    """`cli(*args, cwd=None)`: the command line run in this process, as `ncpost.cli.main` runs
+    it, without a Python start-up (about a second each on a loaded machine); the answer has
+    returncode, stdout and stderr as from subprocess.run. Tests of the installed entry point
+    and of signals still run `ncpost` as a subprocess (`run_ncpost`)."""
+    from ncpost.cli import run
+
+    def call(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+        argv = [str(a) for a in args]
+        if cwd is not None:
+            monkeypatch.chdir(cwd)
+        capsys.readouterr()
+        handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+        try:
+            code = run(argv)
+        finally:  # a command that got as far as its signal handlers leaves pytest's alone
+            for sig, handler in handlers.items():
+                signal.signal(sig, handler)
+        out, err = capsys.readouterr()
+        return subprocess.CompletedProcess(["ncpost", *argv], code, out, err)
+
+    return call
+
+
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--no-first-run",
+                 "--disable-quic"]
+
+
+@pytest.fixture(scope="session")
+def chromium_browser():
+    """Debian's Chromium driven by Playwright, started once for the session (a start is
+    seconds on a loaded machine); each test gets a fresh context from `chromium`."""
+    executable = require_tool("chromium")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        if os.environ.get("NCPOST_REQUIRE_ORACLES") == "1":
+            raise
+        pytest.skip("playwright not installed (pip install -e '.[test]')")
+    with sync_playwright() as driver:
+        browser = driver.chromium.launch(executable_path=executable, headless=True,
+                                         args=CHROMIUM_ARGS)
+        try:
+            yield browser
+        finally:
+            browser.close()
+
+
+@pytest.fixture
+def chromium(chromium_browser):
+    """`with chromium() as browser:` a fresh browser context (no cookies, storage or cache
+    from another test) in the session's Chromium."""
+
+    @contextlib.contextmanager
+    def context():
+        fresh = chromium_browser.new_context(viewport={"width": 1280, "height": 1000})
+        try:
+            yield fresh
+        finally:
+            fresh.close()
+
+    return context
+
+
+@pytest.fixture(scope="session")
+def rs274() -> str:
+    """LinuxCNC's G-code interpreter (Debian package linuxcnc-uspace), the programs' oracle."""
+    return require_tool("rs274")

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from gauge_loop import LoopLine, wait_for_counts
+from support.loop_line import LoopLine, wait_for_counts
 
 from ncpost.errors import BadInput
 from ncpost.gauge.listener import Listener, PartCounter

@@ -30,6 +30,7 @@ def test_tool_x_in_file(tmp_path, table, tool, x):
 values = st.decimals(min_value=-10, max_value=10, places=4, allow_nan=False)
 
 
+@pytest.mark.slow
 @given(st.dictionaries(st.integers(1, 99),
                        st.tuples(values, values, st.none() | values,
                                  st.none() | st.integers(1, 10**6)), max_size=5))
