@@ -13,6 +13,7 @@ tool by the change of the offset only).
 
 from __future__ import annotations
 
+import contextlib
 import enum
 import json
 import re
@@ -57,6 +58,7 @@ class ToolState:
     offset: Decimal
     written: Decimal  # the table value ncpost last confirmed (base + offset)
     pending: Decimal | None = None  # the value being written, until read back and committed
+    part: int | None = None  # the part the written value is for (the NCPOST header's PART)
 
     def ours(self) -> set[Decimal]:
         return {self.written} | ({self.pending} if self.pending is not None else set())
@@ -75,17 +77,20 @@ def load_state(path: Path) -> dict[int, ToolState]:
     if not path.exists():
         return {}
     raw = json.loads(path.read_text(encoding="utf-8"))
-    return {
-        int(tool): ToolState(**{key: None if value is None else Decimal(value)
-                                for key, value in fields.items()})
-        for tool, fields in raw["tools"].items()
-    }
+    return {int(tool): _tool_state(fields) for tool, fields in raw["tools"].items()}
+
+
+def _tool_state(fields: dict) -> ToolState:
+    part = fields.get("part")
+    values = {key: None if value is None else Decimal(value)
+              for key, value in fields.items() if key != "part"}
+    return ToolState(**values, part=None if part is None else int(part))
 
 
 def save_state(path: Path, tools: dict[int, ToolState]) -> None:
     document = {
         "version": STATE_VERSION,
-        "tools": {str(tool): {key: None if value is None else str(value)
+        "tools": {str(tool): {key: value if value is None or key == "part" else str(value)
                               for key, value in asdict(entry).items()}
                   for tool, entry in sorted(tools.items())},
     }
@@ -129,10 +134,22 @@ class ToolOffsetWriter:
         except ControlRefused as error:
             raise ToolOffsetError(OffsetFault.BUSY, str(error)) from error
 
-    def _table_x(self, status: ControlStatus, tool: int) -> Decimal:
-        if tool not in status.tool_x:
-            raise ToolOffsetError(OffsetFault.NO_TOOL, f"tool T{tool} is not in LinuxCNC's "
-                                  f"tool table {status.tool_table_file}")
+    def _table_x(self, status: ControlStatus, tool: int, timeout: float = 3.0) -> Decimal:
+        """The tool's X in `status`; a status without the tool is read again (bounded).
+
+        Seen under load, in a stat channel attached just after a G10 L1: an empty tool table
+        (and X 0 for a tool). A tool really missing stays missing, in the .tbl file too."""
+        deadline = time.monotonic() + timeout
+        while tool not in status.tool_x:
+            if time.monotonic() > deadline:
+                raise ToolOffsetError(OffsetFault.NO_TOOL, f"tool T{tool} is not in "
+                                      f"LinuxCNC's tool table {status.tool_table_file}")
+            time.sleep(0.05)
+            self.link.close()  # a new bridge: its own, fresh view of the tool data
+            try:
+                status = self.link.status()
+            except ControlUnavailable as error:
+                raise ToolOffsetError(OffsetFault.UNAVAILABLE, str(error)) from error
         return self._at_resolution(status.tool_x[tool])
 
     def _known(self, tools: dict[int, ToolState], tool: int, current: Decimal) -> ToolState:
@@ -155,8 +172,11 @@ class ToolOffsetWriter:
     def _settled_table_x(self, tool: int, reads: int = 3, timeout: float = 10.0) -> Decimal:
         """The table value as `reads` consecutive stat reads and the .tbl file agree on it.
 
-        Seen once under load on a fresh sim: one stat read showed 0 for a tool whose table
-        and file held ncpost's value; an operator's edit is stable, a glitch is not."""
+        Seen under load: a stat read showing 0 for a tool whose table and file held ncpost's
+        value; and, after LinuxCNC restarted, a bridge that attached while it came up reading
+        0 for good (the module maps the tool data once per process). So a read that
+        disagrees with the file is taken again by a new bridge process; an operator's edit is
+        stable, in the file too, a glitch is not."""
         deadline = time.monotonic() + timeout
         values: list[Decimal] = []
         while True:
@@ -175,10 +195,13 @@ class ToolOffsetWriter:
                     OffsetFault.MISMATCH,
                     f"T{tool}: LinuxCNC's stat channel reads {[str(v) for v in values]}, its "
                     f"tool table file {status.tool_table_file} has {in_file}: not settled")
+            if in_file is not None and self._at_resolution(in_file) != values[-1]:
+                self.link.close()  # the next read from a new bridge, with fresh mappings
             time.sleep(0.05)
 
-    def write(self, tool: int, offset: Decimal) -> WriteResult:
+    def write(self, tool: int, offset: Decimal, part: int | None = None) -> WriteResult:
         """Make the table's X of `tool` base + offset; waits (bounded) for an idle interpreter.
+        `part`: the part the value is for, kept in the state with it (a monitor's "done").
 
         Raises ToolOffsetError (with its fault) instead of writing when it cannot be done
         safely; the state is then unchanged except for a harmless `pending`."""
@@ -191,7 +214,7 @@ class ToolOffsetWriter:
             entry = self._known(tools, tool, current)
             target = entry.base + offset
             if current == target:
-                return self._commit(tools, tool, entry, offset, target, wrote=False)
+                return self._commit(tools, tool, entry, offset, target, part, wrote=False)
             tools[tool] = replace(entry, pending=target)
             save_state(self.state_path, tools)  # before the write: a crash leaves it "ours"
             try:
@@ -205,7 +228,7 @@ class ToolOffsetWriter:
             if self._after_control_write is not None:
                 self._after_control_write(tool, target)
             self._check_read_back(status, tool, target)
-            return self._commit(tools, tool, entry, offset, target, wrote=True)
+            return self._commit(tools, tool, entry, offset, target, part, wrote=True)
 
     def _file_x(self, path: Path | None, tool: int, target: Decimal,
                 timeout: float = 5.0) -> Decimal | None:
@@ -224,14 +247,19 @@ class ToolOffsetWriter:
     def _check_read_back(self, status: ControlStatus, tool: int, target: Decimal) -> None:
         read_back = self._table_x(status, tool)
         in_file = self._file_x(status.tool_table_file, tool, target)
+        if read_back != target and in_file is not None and self._at_resolution(
+                in_file) == target:
+            # one stat read against the file: settle it before calling it a mismatch
+            with contextlib.suppress(ToolOffsetError):
+                read_back = self._settled_table_x(tool)
         if read_back != target or in_file is None or self._at_resolution(in_file) != target:
             raise ToolOffsetError(
                 OffsetFault.MISMATCH,
                 f"T{tool}: wrote X offset {target}, LinuxCNC reads back {read_back}, "
                 f"its tool table file {status.tool_table_file} has {in_file}")
 
-    def _commit(self, tools, tool, entry, offset, target, *, wrote) -> WriteResult:
-        tools[tool] = ToolState(base=entry.base, offset=offset, written=target)
+    def _commit(self, tools, tool, entry, offset, target, part, *, wrote) -> WriteResult:
+        tools[tool] = ToolState(base=entry.base, offset=offset, written=target, part=part)
         save_state(self.state_path, tools)
         return WriteResult(tool=tool, base=entry.base, offset=offset, value=target, wrote=wrote)
 
@@ -241,6 +269,7 @@ class ToolOffsetWriter:
         status = self._idle_status(time.monotonic() + self.idle_timeout)
         current = self._table_x(status, tool)
         last = tools[tool].offset if tool in tools else Decimal(0) * self.resolution
-        tools[tool] = ToolState(base=current - last, offset=last, written=current)
+        part = tools[tool].part if tool in tools else None
+        tools[tool] = ToolState(base=current - last, offset=last, written=current, part=part)
         save_state(self.state_path, tools)
         return tools[tool]
