@@ -25,6 +25,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from ncpost.errors import BadInput
+from ncpost.gcode import ENCODING, ERRORS, rewrite_lines
+from ncpost.gcode.plan import build_plan
 from ncpost.gcode.program_end import missing_end
 
 if TYPE_CHECKING:
@@ -55,8 +57,6 @@ class MasterCopy:
     stat: tuple[int, ...] | None = None  # the file's identity when read, if it was still
 
     def text(self) -> io.StringIO:
-        from ncpost.gcode import ENCODING, ERRORS
-
         return io.StringIO(self.data.decode(ENCODING, ERRORS), newline="")
 
     def unchanged(self) -> bool:
@@ -108,8 +108,6 @@ def refusal(profile: Profile, copy: MasterCopy) -> str | None:
     """Why the rewriter refuses the master (at any offset), or None."""
     if copy.plan is not None:
         return None if copy.plan.refusal is None else copy.plan.refusal.one_line()
-    from ncpost.gcode import rewrite_lines
-
     try:
         for _ in rewrite_lines(copy.text(), Decimal(0), profile, source=str(copy.path)):
             pass
@@ -189,8 +187,6 @@ class MasterWatch:
         self._looked = now
 
     def _plan_of(self, profile: Profile, copy: MasterCopy) -> Plan | None:
-        from ncpost.gcode.plan import build_plan
-
         key = (copy.sha256, profile.nc.model_dump_json(), profile.process.unit, str(self.path))
         if key != self._plan_key:
             self._plan = build_plan(copy.data, profile, source=str(self.path))

@@ -8,12 +8,14 @@ import signal
 import threading
 from collections.abc import Sequence
 
+from ncpost.gauge.listener import Listener
 from ncpost.loop.config import ServiceConfig
 from ncpost.loop.inbox import state_trouble
 from ncpost.loop.log import EventLog
 from ncpost.loop.service import Remeasurer, Service
 from ncpost.loop.sinks import Sink
 from ncpost.loop.store import now
+from ncpost.plant.outputs import PlantOutputs
 
 
 def open_service(config: ServiceConfig, log: EventLog, remeasure: Remeasurer | None,
@@ -59,8 +61,6 @@ def run_service(config: ServiceConfig, log: EventLog | None = None,
     plant = None
     try:
         if config.port:
-            from ncpost.gauge.listener import Listener  # only with a gauge: it opens ports
-
             listener = Listener(config.profile, config.port, config.inbox,
                                 state_dir=config.state / "gauge",
                                 log=lambda fields: log(**fields))
@@ -74,8 +74,6 @@ def run_service(config: ServiceConfig, log: EventLog | None = None,
         if thread is not None:
             listener.count_from((service.store.last_part() or 0) + 1)
             thread.start()
-        from ncpost.plant.outputs import PlantOutputs  # MQTT and OPC UA: imported when used
-
         plant = PlantOutputs(config.profile, config.state, log).start()
         service.run(stop)
     finally:
