@@ -54,37 +54,37 @@ def test_the_stepped_shaft_has_three_diameters_each_with_its_own_disturbance() -
 
 
 @pytest.mark.parametrize("feature", ["od1", "od2", "od3"])
-def test_replay_feature_replays_that_features_rows_with_its_own_profile(feature: str) -> None:
-    done = run_ncpost("replay", SHAFT_CSV, "-p", PROFILE, "--feature", feature, "--json")
+def test_replay_feature_replays_that_features_rows_with_its_own_profile(cli, feature: str) -> None:
+    done = cli("replay", SHAFT_CSV, "-p", PROFILE, "--feature", feature, "--json")
     assert done.returncode == 0, done.stderr
     view = load_profile(PROFILE).for_feature(feature)
     expected = replay(load_series(SHAFT_CSV, feature), make_law(view)).summary()
     assert json.loads(done.stdout) == expected
     assert expected["law"] == {"od1": "smtilc", "od2": "robust", "od3": "ewma"}[feature]
-    rows = run_ncpost("replay", SHAFT_CSV, "-p", PROFILE, "--feature", feature).stdout
+    rows = cli("replay", SHAFT_CSV, "-p", PROFILE, "--feature", feature).stdout
     first = rows.splitlines()[1].split(",")
     desired = Decimal({"od1": "20", "od2": "25", "od3": "30"}[feature])
     assert Decimal(first[5]) == desired - Decimal(first[3])  # error against its own size
 
 
-def test_replay_of_a_feature_series_says_which_feature_is_wanted() -> None:
-    done = run_ncpost("replay", SHAFT_CSV, "--json")  # the paper's profile: feature main
+def test_replay_of_a_feature_series_says_which_feature_is_wanted(cli) -> None:
+    done = cli("replay", SHAFT_CSV, "--json")  # the paper's profile: feature main
     assert done.returncode == 2
     assert done.stderr == (f"ncpost: {SHAFT_CSV}: no rows of feature 'main'; the series has "
                            "several features (od1, od2, od3): give one (--feature NAME)\n")
-    done = run_ncpost("replay", SHAFT_CSV, "-p", PROFILE, "--feature", "od4")
+    done = cli("replay", SHAFT_CSV, "-p", PROFILE, "--feature", "od4")
     assert done.returncode == 2 and "no feature 'od4' in the profile (features: od1, od2, " \
         "od3)" in done.stderr
     # without --feature: the profile's first feature
-    first = run_ncpost("replay", SHAFT_CSV, "-p", PROFILE, "--json").stdout
-    assert first == run_ncpost("replay", SHAFT_CSV, "-p", PROFILE, "--feature", "od1",
+    first = cli("replay", SHAFT_CSV, "-p", PROFILE, "--json").stdout
+    assert first == cli("replay", SHAFT_CSV, "-p", PROFILE, "--feature", "od1",
                                "--json").stdout
 
 
-def test_a_series_without_features_replays_for_any_feature(tmp_path: Path) -> None:
+def test_a_series_without_features_replays_for_any_feature(cli, tmp_path: Path) -> None:
     one = tmp_path / "od3.csv"
     one.write_text("part,dimension\n1,30.004\n2,30.003\n")
-    done = run_ncpost("replay", one, "-p", PROFILE, "--feature", "od3", "--json")
+    done = cli("replay", one, "-p", PROFILE, "--feature", "od3", "--json")
     assert done.returncode == 0 and json.loads(done.stdout)["law"] == "ewma"
 
 
@@ -128,6 +128,7 @@ def three_feature_state(state: Path) -> None:
                         {}, 0.0, 0, DropStatus.HELD, name))
 
 
+@pytest.mark.slow  # matplotlib
 def test_report_has_one_capability_row_and_one_run_chart_per_feature(tmp_path: Path) -> None:
     three_feature_state(tmp_path / "state")
     page = tmp_path / "report.html"
@@ -146,15 +147,15 @@ def test_report_has_one_capability_row_and_one_run_chart_per_feature(tmp_path: P
     assert png_height(png.read_bytes()) == 3 * 600
 
 
-def test_export_has_one_characteristic_per_feature(tmp_path: Path) -> None:
+def test_export_has_one_characteristic_per_feature(cli, tmp_path: Path) -> None:
     three_feature_state(tmp_path / "state")
     out = tmp_path / "readings.csv"
-    done = run_ncpost("export", "--state", tmp_path / "state", "--format", "csv", "-o", out)
+    done = cli("export", "--state", tmp_path / "state", "--format", "csv", "-o", out)
     assert done.returncode == 0, done.stderr
     rows = out.read_text().splitlines()[1:]
     assert sorted({row.split(",")[0] for row in rows}) == ["od1", "od2", "od3"]
     dfq = tmp_path / "readings.dfq"
-    assert run_ncpost("export", "--state", tmp_path / "state", "-o", dfq).returncode == 0
+    assert cli("export", "--state", tmp_path / "state", "-o", dfq).returncode == 0
     text = dfq.read_text(encoding="latin-1")
     assert re.findall(r"^K2002/\d+ (.*)$", text, re.M) == ["feature od1", "feature od2",
                                                            "feature od3"]
