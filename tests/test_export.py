@@ -10,8 +10,8 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
+from support.remeasure import Running, Screening
 from support.service import record_text, wait_until, write_profile, write_record
-from test_service_remeasure import Running, Screening
 
 from ncpost.laws import LAWS, register
 from ncpost.plant.dfq import FIELDS, Kind

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 
 import pytest
-from test_store import decision, reading
+from support.store import decision, reading
 
 from ncpost.loop.store import NewAlarm, Store
 from ncpost.plant.mqtt import Outbox

@@ -7,26 +7,24 @@ held equals that feature's replay."""
 from __future__ import annotations
 
 import io
-import json
 import random
 import re
 from decimal import Decimal
 from pathlib import Path
 
 import pytest
+from support.features import MASTER, record, shaft_profile
 
 from ncpost.laws import make_law
 from ncpost.loop.config import resolve_config
 from ncpost.loop.log import EventLog
 from ncpost.loop.service import Service
 from ncpost.loop.store import Store
-from ncpost.profile import PROFILE_DIR, load_profile
+from ncpost.profile import load_profile
 from ncpost.sim.replay import replay
 from ncpost.sim.series import Series
-from tests.conftest import ROOT
 from tests.support.service import Intake, write_record
 
-MASTER = ROOT / "sample_programs" / "stepped_shaft_fanuc.nc"
 FEATURES = ("od1", "od2", "od3")
 HEADER = re.compile(r"\(NCPOST PART=(\d+) COM=(\S+) OFFSET=(\S+) LAW=(\w+) FEATURE=(\w+)\)")
 PARTS = 14
@@ -37,24 +35,6 @@ UNCOMPENSATED = {
     "od3": [Decimal("30.0010") + (Decimal("0.0300") if k >= 7 else 0) for k in range(PARTS)],
 }
 OUTLIER = {("od2", 6): Decimal("0.0200")}  # chips on od2 at part 6: its first reading
-
-
-def shaft_profile(root: Path) -> Path:
-    text = (PROFILE_DIR / "stepped_shaft_fanuc.toml").read_text()
-    text = text.replace("../sample_programs/stepped_shaft_fanuc.nc", str(MASTER))
-    text = text.replace("[service]\n", '[service]\ninbox = "inbox"\njobs = "jobs"\n'
-                        'state = "state"\nsettle = 0\nmaster_settle = 0.0\n', 1)
-    for sub in ("inbox", "jobs", "state"):
-        (root / sub).mkdir(parents=True, exist_ok=True)
-    path = root / "profile.toml"
-    path.write_text(text)
-    return path
-
-
-def record(part: int, feature: str, value: Decimal) -> str:
-    return json.dumps({"part": part, "feature": feature, "dimension": float(value), "unit": "mm",
-                       "gauge": "MT60K-3CH", "measured_at": f"2026-12-15T09:00:{part:02d}.000Z",
-                       "raw": f"+{str(value):>10}  =A"})
 
 
 def program_coms(program: str) -> dict[str, tuple[int, Decimal, Decimal, str]]:

@@ -11,8 +11,8 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
+from support.features import record, shaft_profile
 from support.service import Serve, feed_killing, history, wait_until
-from test_service_features import record, shaft_profile
 
 FEATURES = {"od1": 20.0, "od2": 25.0, "od3": 30.0}
 PARTS = 45

@@ -12,8 +12,8 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
+from support.remeasure import Running, Screening
 from support.service import (
-    InProcessService,
     record_text,
     wait_until,
     write_profile,
@@ -29,26 +29,11 @@ from ncpost.loop.store import Store
 from ncpost.profile import load_profile
 
 
-class Screening(SMTILC):
-    """The paper's law, asking for a re-measure of any reading more than 6 um off target."""
-
-    name = "test_screening"
-
-    def _screen(self, measured: float, error: float, applied: float) -> str | None:
-        return f"|E|={abs(error):.4f} looks like a chip on the part" if abs(error) > 0.006 else None
-
-
 @pytest.fixture(autouse=True)
 def screening_law():
     register(Screening)
     yield
     LAWS.pop(Screening.name)
-
-
-class Running(InProcessService):
-    def __init__(self, root: Path, remeasure=None) -> None:
-        super().__init__(root, law=Screening.name, remeasure=remeasure,
-                         service={"remeasure_timeout": 2.0})
 
 
 def decisions(state: Path) -> list[tuple[int, str, float]]:

@@ -4,26 +4,13 @@ from __future__ import annotations
 
 import json
 import sqlite3
-from decimal import Decimal
 
 import pytest
+from support.store import decision, reading
 
 from ncpost.errors import BadInput
 from ncpost.loop.alarms import sync_alarm_files
-from ncpost.loop.store import DB_NAME, SCHEMA_VERSION, NewAlarm, NewDecision, Reading, Store
-
-
-def reading(name: str, part: int, dim: str = "9.4362") -> Reading:
-    return Reading(name, f"sha-{name}", part, Decimal(dim), "applied", unit="mm",
-                   gauge="MT60K-1", measured_at="2026-12-14T10:31:02.120Z",
-                   raw=f"+      {dim}  =A")
-
-
-def decision(part: int, com: float, offset: str, *, final: bool = True) -> NewDecision:
-    return NewDecision(part=part, final=final, measured=9.4362, error=-0.0012, applied=0.0,
-                       compensation_next=com, offset_next=Decimal(offset), action="compensate",
-                       reason="Eq. 27", law_state={"law": "smtilc", "current": com},
-                       in_force=0.0, oot_run=0, drop_status="pending")
+from ncpost.loop.store import DB_NAME, SCHEMA_VERSION, NewAlarm, Reading, Store
 
 
 def test_new_store_is_wal_and_versioned(tmp_path):
