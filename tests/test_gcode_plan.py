@@ -13,8 +13,8 @@ from pathlib import Path
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from test_gcode_properties import programs as dialect_programs
-from test_gcode_sinumerik_fast import programs as sinumerik_programs
+from support.gcode_programs import programs as dialect_programs
+from support.gcode_programs import sinumerik_programs
 
 from ncpost.errors import BadInput
 from ncpost.gcode import ENCODING, ERRORS

@@ -9,6 +9,7 @@ from decimal import Decimal
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support.gcode_programs import programs
 
 from ncpost.errors import BadInput
 from ncpost.gcode import measure_shift, rewrite_file, rewrite_lines
@@ -16,11 +17,6 @@ from ncpost.gcode.engine import Rewriter, text_blocks
 from ncpost.profile import profile_from_dict
 
 DIALECTS = ("fanuc", "sinumerik", "linuxcnc")
-COMMENTS = {"fanuc": ["(C)", "(FEED 0.02)", "(\u00d8 350)"],
-            "sinumerik": ["; c", ";G1 X9 note", "; Schleifen \u00fc \u2713"],
-            "linuxcnc": ["(c)", "; x1 g2", "(\u2713 \udcff)"]}
-
-
 def profile(dialect: str, **nc: object):
     return profile_from_dict({"nc": {"dialect": dialect, **nc}})
 
@@ -28,58 +24,6 @@ def profile(dialect: str, **nc: object):
 def run(text: str, offset: Decimal, dialect: str, fast: bool = True, **nc: object) -> str:
     lines = text.splitlines(keepends=True)
     return "".join(Rewriter(lines, offset, profile(dialect, **nc), fast=fast).pieces())
-
-
-@st.composite
-def values(draw: st.DrawFn, dialect: str, places: int | None = None) -> str:
-    units = draw(st.integers(min_value=-200000, max_value=200000))
-    decimals = places if places is not None else draw(st.sampled_from([4, 4, 4, 3, 1, 0]))
-    text = format(Decimal(units).scaleb(-4).quantize(Decimal(1).scaleb(-decimals)), "f")
-    if "." not in text and dialect == "fanuc":
-        text += "."
-    if places is None and draw(st.integers(0, 9)) == 0 and re.match(r"0\.\d", text):
-        text = text[1:]  # .5 style
-    return text
-
-
-@st.composite
-def programs(draw: st.DrawFn, dialect: str, places: int | None = None) -> str:
-    """Plain runs mixed with mode changes, machine moves, dwells and comments."""
-    eol = draw(st.sampled_from(["\n", "\r\n"]))
-    lines = [f"G90 G18 G0 X{draw(values(dialect, places))} Z1."]
-    absolute = True
-    number = 0
-    for _ in range(draw(st.integers(1, 40))):
-        kind = draw(st.sampled_from(["move"] * 6 + ["mode", "machine", "dwell", "comment",
-                                                    "other"]))
-        x = draw(values(dialect, places))
-        if kind == "move":
-            code = draw(st.sampled_from(["", "G1 ", "G01 ", "G0 "]))
-            space = draw(st.sampled_from([" ", "  ", "\t"]))
-            line = f"{code}X{x}{space}Z{draw(values(dialect, 1))}"
-            if draw(st.booleans()):
-                line += " " + draw(st.sampled_from(COMMENTS[dialect]))
-        elif kind == "mode":
-            absolute = not absolute
-            line = "G90" if absolute else "G91"
-            if absolute:
-                line += f" G0 X{x}"  # back into the shifted frame
-        elif kind == "machine" and absolute:
-            machine = "G0 SUPA X300" if dialect == "sinumerik" else "G53 G0 X300."
-            lines.append(machine.replace("X300.", "X300") if dialect == "linuxcnc" else machine)
-            line = f"G0 X{x}"
-        elif kind == "dwell":
-            line = {"fanuc": "G4 X1.5", "sinumerik": "G4 F1.5", "linuxcnc": "G4 P1.5"}[dialect]
-        elif kind == "comment":
-            line = draw(st.sampled_from(COMMENTS[dialect]))
-        else:
-            line = draw(st.sampled_from(["M8", "S1000 M3", "F100.", "T1"]))
-        if draw(st.integers(0, 4)) == 0:
-            number += 10
-            line = f"N{number} {line}"
-        lines.append(line)
-    lines.append("M30")
-    return eol.join(lines) + eol
 
 
 def dialect_programs(places: int | None = None):

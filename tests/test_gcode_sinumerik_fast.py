@@ -4,12 +4,12 @@ the line-by-line path, and the fast path really takes those blocks."""
 from __future__ import annotations
 
 import io
-import re
 from decimal import Decimal
 
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from support.gcode_programs import sinumerik_programs as programs
 
 from ncpost.errors import BadInput
 from ncpost.gcode.engine import CHUNK, Rewriter, text_blocks
@@ -40,61 +40,6 @@ def slow_lines(master: str, offset: str = "0.0016", **nc: object) -> tuple[str, 
     slow: list[str] = []
     rewriter.on_edits = lambda content, eol, edits: slow.append(content)
     return "".join(rewriter.pieces()), slow
-
-
-@st.composite
-def value(draw: st.DrawFn) -> str:
-    units = draw(st.integers(min_value=-300000, max_value=300000))
-    decimals = draw(st.sampled_from([4, 4, 4, 3, 1, 0]))
-    text = format(Decimal(units).scaleb(-4).quantize(Decimal(1).scaleb(-decimals)), "f")
-    style = draw(st.integers(0, 9))
-    if style == 0 and re.match(r"0\.\d", text):
-        text = text[1:]  # .5
-    elif style == 1 and not text.startswith("-"):
-        text = "+" + text
-    return text
-
-
-FORMS = ["X=AC({})", "x=ac({})", "X=Ac({})", "X=IC({})", "x=ic({})"]
-SLOW_FORMS = ["X=AC( {} )", "X = AC({})", "X=DAC({})", "X=RAC({})", "X=RIC({})", "X={}"]
-COMMENTS = ["; c", ";G1 X9 note", "; Schleifen \u00fc"]
-
-
-def blocks() -> st.SearchStrategy[str]:
-    """One block: X, X=AC/X=IC (fast-path forms) and spellings only the slow path takes, mode
-    changes, machine moves, arcs (from an unshifted position: refused), comments, M codes."""
-    x, z = value(), value()
-    code = st.sampled_from(["", "G1 ", "G01 ", "G0 "])
-    form = st.builds(
-        "{}{} Z{}{}".format, code, st.builds(str.format, st.sampled_from(FORMS), x), z,
-        st.sampled_from(["", "", *(" " + comment for comment in COMMENTS)]),
-    )
-    move = st.builds("{}X{} Z{}".format, code, x, z)
-    return st.one_of(
-        move, move, move, form, form, form, form, form,
-        st.builds("{}{} Z{}".format, code, st.builds(str.format, st.sampled_from(SLOW_FORMS), x),
-                  z),
-        st.sampled_from(["G90", "G91"]),
-        st.builds("{} X{}".format, st.sampled_from(["G90 G0", "G91 G1"]), x),
-        st.builds("G91 X=AC({})".format, x),
-        st.sampled_from(["DIAMON", "DIAMOF", "DIAM90"]),
-        st.sampled_from(["G0 SUPA X300", "G153 G0 X300", "G53 X300 Z0"]),
-        st.builds("{} {} Z{} I1 K0".format, st.sampled_from(["G2", "G3"]),
-                  st.builds(str.format, st.sampled_from(["X{}", "X=AC({})", "X=IC({})"]), x), z),
-        st.sampled_from([*COMMENTS, "M8", "S1000 M3", "F100", "G4 F1.5"]),
-    )
-
-
-@st.composite
-def programs(draw: st.DrawFn) -> str:
-    """G90 and G91 sections with X, X=AC and X=IC mixed, diameter modes among them (DIAM90
-    under G91 refuses X=AC); some blocks numbered; LF or CR LF."""
-    first = draw(st.sampled_from(["G90 G18 G0 X20 Z1", "G91 G18 G0 X1 Z1",
-                                  "G90 G18 DIAMON G0 X40 Z1", "G90 G18 G0 X=AC(20) Z1"]))
-    body = draw(st.lists(st.tuples(st.integers(0, 3), blocks()), min_size=10, max_size=60))
-    numbered = [line if label else f"N{10 * i} {line}" for i, (label, line) in enumerate(body)]
-    eol = draw(st.sampled_from(["\n", "\r\n"]))
-    return eol.join([first, *numbered, "M30"]) + eol
 
 
 offsets = st.decimals(min_value="-0.05", max_value="0.05", places=4)
