@@ -75,10 +75,12 @@ CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-background-networki
                  "--disable-quic"]
 
 
-@pytest.fixture(scope="session")
+@pytest.fixture(scope="module")
 def chromium_browser():
-    """Debian's Chromium driven by Playwright, started once for the session (a start is
-    seconds on a loaded machine); each test gets a fresh context from `chromium`."""
+    """Debian's Chromium driven by Playwright, started once per test module (a start is
+    seconds on a loaded machine); each test gets a fresh context from `chromium`. Not once per
+    session: Playwright's sync API keeps an asyncio loop running in the main thread while it
+    is open, and every later `asyncio.run` in another module would fail."""
     executable = require_tool("chromium")
     try:
         from playwright.sync_api import sync_playwright
