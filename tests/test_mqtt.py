@@ -76,7 +76,8 @@ def test_broker_down_at_start_and_in_the_middle_nothing_lost(tmp_path):
             assert [a["kind"] for a in alarms(state)] == ["plant_link"]
             broker.start()
             wait_until(lambda: len(decisions_on(sub)) == 5, timeout=20, what="the backlog")
-            assert serve.events("mqtt_up")
+            # the publisher logs mqtt_up on its own next turn: it may come after the backlog
+            wait_until(lambda: serve.events("mqtt_up"), what="the mqtt_up line")
             feed(tmp_path, range(6, 11))
             wait_until(lambda: len(decisions_on(sub)) == 10, what="live messages")
             broker.stop()  # down in the middle
@@ -177,7 +178,8 @@ def test_username_and_password_from_a_file(tmp_path):
         with Serve(profile) as serve:
             feed(tmp_path, range(1, 3))
             wait_until(lambda: len(decisions_on(sub)) == 2, what="two decisions")
-            assert serve.events("mqtt_up") and not serve.events("mqtt_down")
+            wait_until(lambda: serve.events("mqtt_up"), what="the mqtt_up line")  # its own turn
+            assert not serve.events("mqtt_down")
             assert serve.stop() == 0
     finally:
         sub.close()
