@@ -150,7 +150,7 @@ class Dropper:
         svc = profile.service
         self.retry = Retry(svc.drop_retry_min, svc.drop_retry_max)
         self._retry_at: float | None = None  # on `clock`: when to try the job folder again
-        self._backoff = svc.drop_retry_min
+        self._backoff = self.retry.first
 
     # --- the sink ------------------------------------------------------------------------------
     def handle(self, events: Sequence[Event], store: Store) -> None:
@@ -175,9 +175,13 @@ class Dropper:
             self.check_master()  # no program waits, but the alarm clears once the master is good
 
     # --- one drop ------------------------------------------------------------------------------
+    def _held(self) -> bool:
+        """A state that does not match the job folder: its decisions are never dropped."""
+        return any(a.kind == AlarmKind.STATE_MISMATCH for a in self.store.holding())
+
     def drop(self, decision: DecisionRow) -> None:
-        if any(a.kind == AlarmKind.STATE_MISMATCH for a in self.store.holding()):
-            return  # a decision of a state that does not match the job folder: never dropped
+        if self._held():
+            return
         started = time.monotonic()
         try:
             copy = self.master.copy(self.profile)
@@ -210,7 +214,7 @@ class Dropper:
 
         self.transaction(body)
         self._retry_at = None
-        self._backoff = self.profile.service.drop_retry_min
+        self._backoff = self.retry.first
 
     def _failed(self, decision: DecisionRow, status: DropStatus, kind: AlarmKind, why: str,
                 retry_in: float | None = None) -> None:
@@ -230,7 +234,7 @@ class Dropper:
         self.transaction(body)
         self._retry_at = self.clock() + wait
         if retry_in is None:
-            self._backoff = min(2 * self._backoff, self.profile.service.drop_retry_max)
+            self._backoff = self.retry.after(self._backoff)
 
     # --- the master and the reset's program ------------------------------------------------------
     def check_master(self) -> None:
@@ -247,13 +251,13 @@ class Dropper:
         else:
             why = refusal(self.profile, copy)
         if why is None:
-            self._backoff = self.profile.service.drop_retry_min
+            self._backoff = self.retry.first
             self.transaction(lambda: self._clear(*MASTER_ALARMS))
             return
         self.transaction(lambda: [*self._clear(AlarmKind.MASTER_CHANGING),  # settled, refused
                                   *self._raise(AlarmKind.MASTER_REFUSED, why, None)])
         self._retry_at = self.clock() + self._backoff
-        self._backoff = min(2 * self._backoff, self.profile.service.drop_retry_max)
+        self._backoff = self.retry.after(self._backoff)
 
     def drop_reset(self) -> None:
         """After `ncpost state reset`: the master without shift into the job folder, once."""

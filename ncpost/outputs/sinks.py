@@ -79,9 +79,6 @@ class _FeatureDropper(Dropper):
     def drop_reset(self) -> None:
         """`ncpost state reset` needs no master program here: the next decision sets it."""
 
-    def _held(self) -> bool:
-        return any(a.kind == AlarmKind.STATE_MISMATCH for a in self.store.holding())
-
     def _done(self, decision: DecisionRow, events: list[Event], program: str,
               sha256: str | None, *cleared: AlarmKind) -> None:
         def body() -> list[Event]:
@@ -92,7 +89,7 @@ class _FeatureDropper(Dropper):
 
         self.transaction(body)
         self._retry_at = None
-        self._backoff = self.profile.service.drop_retry_min
+        self._backoff = self.retry.first
 
 
 class OffsetProgramDropper(_FeatureDropper):
