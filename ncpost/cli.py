@@ -566,6 +566,7 @@ def state_confirm_part(
     """Confirm a part number jump: the service learns the held reading of PART (and of any
     later held part) and counts on from there."""
     from ncpost.loop.alarms import AlarmKind, sync_alarm_files
+    from ncpost.loop.history import CONFIRMED_PART
     from ncpost.loop.store import Store
 
     with Store(state, create=False, check=True) as store:
@@ -574,7 +575,7 @@ def state_confirm_part(
             raise BadInput(f"no reading of part {part} is waiting for a confirmation",
                            source=store.path, key="part")
         with store.transaction():
-            store.set_meta("confirmed_part", part)
+            store.set_meta(CONFIRMED_PART, part)
             acked = store.release(AlarmKind.PART_JUMP, note)
         sync_alarm_files(store)
     typer.echo(f"confirmed part {part}: `ncpost serve` learns its reading now")
