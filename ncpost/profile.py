@@ -559,7 +559,7 @@ def load_profile(name_or_path: str | Path | None = None) -> Profile:
 
     Without the shipped file (a wheel installed without machine_profiles/), the built-in
     defaults stand in: they are the same profile but for the master program, which `serve`
-    then asks for (tests/test_profile.py keeps them equal)."""
+    then asks for (tests/app/test_profile.py keeps them equal)."""
     if name_or_path is None:
         shipped = PROFILE_DIR / f"{DEFAULT_PROFILE_NAME}.toml"
         if not shipped.exists():

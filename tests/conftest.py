@@ -1,6 +1,5 @@
 import contextlib
 import os
-import shutil
 import signal
 import subprocess
 import sys
@@ -8,9 +7,7 @@ from pathlib import Path
 
 import pytest
 from hypothesis import HealthCheck, settings
-
-ROOT = Path(__file__).resolve().parent.parent
-DATA = ROOT / "ncpost" / "data"
+from support.run import require_tool
 
 # With PYTHONDONTWRITEBYTECODE set (this container sets it), every Python process the suite
 # starts (hundreds of `ncpost` runs) compiled ncpost from source, and pytest re-rewrote the
@@ -25,24 +22,6 @@ os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 settings.register_profile("ncpost", deadline=None, print_blob=True,
                           suppress_health_check=[HealthCheck.too_slow])
 settings.load_profile("ncpost")
-
-
-def run_ncpost(*args: str, cwd: Path | None = None, timeout: float = 120, **kw):
-    """Run the real command line in a subprocess, as a user would."""
-    return subprocess.run(
-        [sys.executable, "-m", "ncpost", *map(str, args)],
-        capture_output=True, text=True, cwd=cwd or ROOT, timeout=timeout, **kw,
-    )
-
-
-def require_tool(name: str) -> str:
-    """Path of an external oracle; CI (NCPOST_REQUIRE_ORACLES=1) fails instead of skipping."""
-    path = shutil.which(name)
-    if path is None:
-        if os.environ.get("NCPOST_REQUIRE_ORACLES") == "1":
-            pytest.fail(f"{name} is required in CI but not installed")
-        pytest.skip(f"{name} not installed (run tools/setup as root)")
-    return path
 
 
 @pytest.fixture

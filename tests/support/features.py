@@ -8,8 +8,8 @@ from decimal import Decimal
 from pathlib import Path
 
 from ncpost.profile import PROFILE_DIR
+from support.run import ROOT
 
-ROOT = Path(__file__).resolve().parent.parent.parent
 MASTER = ROOT / "sample_programs" / "stepped_shaft_fanuc.nc"
 
 
