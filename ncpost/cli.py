@@ -446,11 +446,15 @@ def history(
     if as_json:
         typer.echo(json.dumps(rows))
         return
-    _print_rows(rows, ["part", "measured", "action", "compensation_next", "offset_next",
-                       "program", "reason"])
+    # several features: which feature each row is of (one event row per feature it was told)
+    several = len({r["feature"] for r in rows} | {e["feature"] for e in events}) > 1
+    feature = ["feature"] if several else []
+    _print_rows(rows, ["part", *feature, "measured", "action", "compensation_next",
+                       "offset_next", "program", "reason"])
     if events:
         typer.echo("\nprocess events (each happened before that part was ground):")
-        _print_rows(events, ["part", "event", "compensation_next", "program", "record", "at"])
+        _print_rows(events, ["part", "event", *feature, "compensation_next", "program",
+                             "record", "at"])
     if acknowledged:
         typer.echo("\nacknowledgements:")
         for line in acknowledged:

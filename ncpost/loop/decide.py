@@ -100,6 +100,15 @@ class Gap:
     unread: tuple[int, ...]  # of them, the first parts no reading at all was stored for
 
 
+def event_program_row(last: DecisionRow, part: int, compensation: float,
+                      queue: int) -> DecisionRow:
+    """The decision-like row of a program dropped for a process event before `part`: the
+    feature's newest final decision with the event's compensation, for the part it grinds."""
+    s = law_from_state(last.law_state).settings
+    return replace(last, part=part - 1 - queue, compensation_next=compensation,
+                   offset_next=s.offset_of(s.counts(compensation)))
+
+
 def committed_law_state(history: History, configured: dict[str, Any]) -> dict[str, Any]:
     """The law as the history leaves it: after the newest event if that came after the newest
     decision, else after the baseline an operator set if it is newer, else after the newest
@@ -273,8 +282,7 @@ class Decider:
         row = None
         if (last is not None and not history.holding()
                 and s.counts(outcome.compensation_next) != s.counts(running)):
-            row = replace(last, part=part - 1 - queue, compensation_next=outcome.compensation_next,
-                          offset_next=s.offset_of(s.counts(outcome.compensation_next)))
+            row = event_program_row(last, part, outcome.compensation_next, queue)
         return EventPlan(part, law.state(), outcome.action, outcome.compensation_next,
                          outcome.reason, row)
 

@@ -23,6 +23,7 @@ from ncpost.gcode import ENCODING, ERRORS, header_comment, program_filename, rew
 from ncpost.gcode.engine import rewrite_pieces  # what rewrite_file streams: multi-line runs
 from ncpost.laws import dec
 from ncpost.loop.alarms import AlarmKind, clear_alarms, raise_alarm
+from ncpost.loop.decide import event_program_row
 from ncpost.loop.events import DecisionMade, DropFailed, Event, ProgramDropped
 from ncpost.loop.master import (
     MasterCopy,
@@ -35,6 +36,7 @@ from ncpost.loop.master import (
 from ncpost.loop.sinks import Retry
 from ncpost.loop.statecheck import baseline, set_reset_program
 from ncpost.loop.store import DecisionRow, DropStatus, NewAlarm, Store
+from ncpost.process_events import MAX_PART
 from ncpost.profile import Profile
 
 # cleared once a good master is in
@@ -43,13 +45,27 @@ Body = Callable[[], list[Event]]  # the writes of one transaction; returns what 
 Transaction = Callable[[Body], None]  # runs a body in the loop's one transaction, publishes
 
 
-def feature_rows(store: Store, profile: Profile, decision: DecisionRow
+def feature_rows(store: Store, profile: Profile, *decisions: DecisionRow
                  ) -> dict[str, DecisionRow | None]:
-    """With features: each program feature's current decision, `decision` for its own (the
-    newest final decision of each other one; None: none yet, offset 0)."""
-    return {name: decision if name == decision.feature
-            else store.latest_decision(final=True, feature=name)
+    """With features: each program feature's current decision, `decisions` for their own
+    features (of each other one what its program carries now; None: none yet, offset 0)."""
+    own = {row.feature: row for row in decisions}
+    return {name: own[name] if name in own else current_row(store, profile, name)
             for name in program_features(profile)}
+
+
+def current_row(store: Store, profile: Profile, feature: str) -> DecisionRow | None:
+    """What the job folder's program carries for `feature`: its newest final decision, or the
+    program a process event dropped since (a dressing's compensation stays in force when
+    another feature's decision drops the next program)."""
+    last = store.latest_decision(final=True, feature=feature)
+    if last is None:
+        return None
+    since = store.dropped_event_row(last.id, MAX_PART, feature=feature)
+    if since is None:
+        return last
+    part, compensation = since
+    return event_program_row(last, part, compensation, profile.process.queue)
 
 
 def feature_program(profile: Profile, master: MasterCopy,

@@ -10,6 +10,7 @@ the reading of the part whose decision set that part's program).
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -37,10 +38,15 @@ class EventFile:
         return float("inf") if part is None else part - 1 - queue + 0.5
 
 
-def load_event(data: bytes, path: Path) -> EventFile:
-    """BadInput (one line naming the file and the key) for a record that is not a good event."""
+def load_event(data: bytes, path: Path, features: Sequence[str] = ("main",)) -> EventFile:
+    """BadInput (one line naming the file and the key) for a record that is not a good event;
+    `features`: the profile's, a feature not among them is not guessed at."""
     try:
         text = data.decode("utf-8")
     except UnicodeDecodeError as exc:
         raise BadInput(f"not UTF-8 text: {exc}", source=path) from None
-    return EventFile(path, hashlib.sha256(data).hexdigest(), parse_event(text, path))
+    event = parse_event(text, path)
+    if event.feature is not None and event.feature not in features:
+        raise BadInput(f"unknown feature {event.feature!r} (the profile's features: "
+                       f"{', '.join(features)})", source=path, key="feature")
+    return EventFile(path, hashlib.sha256(data).hexdigest(), event)

@@ -139,3 +139,10 @@ class EventApplied(Event):
     compensation_next: float
     program: str | None
     reason: str
+    feature: str | None = None  # the feature whose law was told; None: the one of no features
+
+    def fields(self) -> dict[str, Any]:
+        found = super().fields()
+        if self.feature is None:
+            del found["feature"]
+        return found

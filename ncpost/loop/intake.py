@@ -95,7 +95,7 @@ class Intake:
         try:
             if is_event_record(data):
                 try:
-                    return load_event(data, path)
+                    return load_event(data, path, self.profile.feature_names)
                 except BadInput as exc:
                     raise BadRecord(exc.one_line()) from None
             return read_inbox_record(data, path, rejected_folder=path.parent.name == "rejected",

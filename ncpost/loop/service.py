@@ -283,40 +283,57 @@ class Service:
             self.archive.quarantine(bad.path)
 
     def _apply_event(self, item: EventFile) -> None:
-        """Tell the law, drop the changed program, keep the event; then out of the inbox."""
-        if self.store.event_known(item.sha256):
+        """Tell the law of each feature it concerns (naming none: every feature's, it happened
+        to the machine), drop the changed program once, keep the event per feature in one
+        transaction; then out of the inbox."""
+        event = item.event
+        concerned = [event.feature] if event.feature is not None else list(self.features)
+        todo = [name for name in concerned if not self.store.event_known(item.sha256, name)]
+        if not todo:
             self.log("event_known", record=item.path.name, detail="already applied")
             self.archive.keep(item.path, "event")
             return
-        event = item.event
-        # with features: the feature it names (else the first; NOT yet every feature)
-        feature = event.feature if event.feature in self.deciders else self.features[0]
-        plan = self.deciders[feature].event(self.histories[feature], self.law_state(feature),
-                                            event.kind, event.part)
+        part = event.part if event.part is not None else self._next_part()
+        plans = {name: self.deciders[name].event(self.histories[name], self.law_state(name),
+                                                 event.kind, part) for name in todo}
+        changed = [plan.program_row for plan in plans.values() if plan.program_row is not None]
         program = sha = None
-        if plan.program_row is not None:
+        if changed:
             try:
-                row = plan.program_row
-                rows = feature_rows(self.store, self.profile, row) \
+                rows = feature_rows(self.store, self.profile, *changed) \
                     if self.profile.has_features else None
                 program, sha = drop_program(self.profile, self.master.copy(self.profile),
-                                            self.config.jobs, row, plan.law_state["law"], rows)
+                                            self.config.jobs, changed[0],
+                                            changed[0].law_state["law"], rows)
             except (MasterRefused, MasterUnsettled, OSError) as exc:
                 # the next decision drops the law's program as usual; nothing is lost
-                self.log("event_drop_failed", part=plan.part, detail=str(exc))
-        stored = NewEvent(item.path.name, item.sha256, event.kind.value, plan.part,
-                          event.feature if event.feature is not None or not
-                          self.profile.has_features else feature,
-                          event.to_dict()["at"], plan.compensation_next,
-                          plan.law_state, program, sha)
+                self.log("event_drop_failed", part=max(p.part for p in plans.values()),
+                         detail=str(exc))
+        shown_feature = self.profile.has_features
 
         def body() -> list[Event]:
-            self.store.add_event(stored)
-            return [EventApplied(event.kind.value, plan.part, item.path.name, plan.action,
-                                 plan.compensation_next, program, plan.reason)]
+            applied: list[Event] = []
+            for name, plan in plans.items():
+                dropped = plan.program_row is not None and program is not None
+                self.store.add_event(NewEvent(
+                    item.path.name, item.sha256, event.kind.value, plan.part, name,
+                    event.to_dict()["at"], plan.compensation_next, plan.law_state,
+                    program if dropped else None, sha if dropped else None))
+                applied.append(EventApplied(event.kind.value, plan.part, item.path.name,
+                                            plan.action, plan.compensation_next,
+                                            program if dropped else None, plan.reason,
+                                            name if shown_feature else None))
+            return applied
 
         self.transaction(body)
         self.archive.keep(item.path, "event")
+
+    def _next_part(self) -> int:
+        """The next part ground: after the newest part any feature has decided (an event of
+        the machine comes before the same part for every feature)."""
+        decided = [row.part for row in (self.store.latest_decision(final=True, feature=name)
+                                        for name in self.features) if row is not None]
+        return max(decided, default=0) + 1 + self.profile.process.queue
 
     def _apply_confirmed(self) -> None:
         """After `ncpost state confirm-part N`: decide the held readings from part N on."""

@@ -23,7 +23,7 @@ from typing import Any
 from ncpost.errors import BadInput
 
 DB_NAME = "ncpost.db"
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 MAIN = "main"  # the one feature of a profile without [[feature]] tables (and of older states)
 
 # Each entry brings the schema from version i to i+1; never edit a released step, append one.
@@ -105,6 +105,33 @@ MIGRATIONS: tuple[str, ...] = (
     CREATE UNIQUE INDEX decisions_final ON decisions(feature, part) WHERE seq IS NOT NULL;
     CREATE INDEX decisions_feature ON decisions(feature, seq);
     CREATE INDEX readings_feature ON readings(feature, part);
+    """,
+    # 5: a process event is told to each feature it concerns (without a feature: every one, it
+    # happened to the machine), so its record is applied once per (file, feature), not once.
+    # SQLite cannot drop a UNIQUE: the table is made anew. What an older state holds keeps the
+    # feature it was told to (no feature: `main`, the one law of such a state).
+    """
+    CREATE TABLE events_by_feature (
+        id INTEGER PRIMARY KEY,
+        record TEXT NOT NULL,            -- file name the event came in as
+        sha256 TEXT NOT NULL,            -- of the record file's bytes
+        kind TEXT NOT NULL,              -- dress | wheel_change | restart | new_batch
+        part INTEGER NOT NULL,           -- it happened before this part was ground
+        feature TEXT NOT NULL,           -- the feature whose law was told
+        at TEXT NOT NULL,
+        after_decision INTEGER,          -- the newest decision's id when it was applied
+        compensation_next REAL NOT NULL, -- the feature's law's next compensation after it
+        law_state TEXT NOT NULL,         -- JSON: the feature's law after the event
+        program TEXT, program_sha256 TEXT, -- the program dropped for it, if it changed
+        received_at TEXT NOT NULL,
+        UNIQUE (sha256, feature)         -- applied once per feature
+    );
+    INSERT INTO events_by_feature SELECT id, record, sha256, kind, part,
+        COALESCE(feature, 'main'), at, after_decision, compensation_next, law_state, program,
+        program_sha256, received_at FROM events ORDER BY id;
+    DROP TABLE events;
+    ALTER TABLE events_by_feature RENAME TO events;
+    CREATE INDEX events_feature ON events(feature, id);
     """,
 )
 
@@ -198,7 +225,7 @@ class NewEvent:
     sha256: str
     kind: str
     part: int
-    feature: str | None
+    feature: str  # the feature whose law was told (`main` without [[feature]] tables)
     at: str
     compensation_next: float
     law_state: dict[str, Any]
@@ -586,8 +613,10 @@ class Store:
         return [dict(zip(names, row, strict=True)) for row in cur.fetchall()]
 
     # --- process events -------------------------------------------------------------------
-    def event_known(self, sha256: str) -> bool:
-        found = self.db.execute("SELECT 1 FROM events WHERE sha256=?", (sha256,)).fetchone()
+    def event_known(self, sha256: str, feature: str) -> bool:
+        """This event record was told to this feature's law already."""
+        found = self.db.execute("SELECT 1 FROM events WHERE sha256=? AND feature=?",
+                                (sha256, feature)).fetchone()
         return found is not None
 
     def add_event(self, event: NewEvent) -> int:
@@ -611,12 +640,12 @@ class Store:
         return [dict(zip(names, row, strict=True)) for row in cur.fetchall()]
 
     def latest_event(self, *, feature: str | None = None) -> dict[str, Any] | None:
-        """The newest event with the law state after it (`law_state` parsed); of `feature`
-        (or of every feature: no feature named), if given."""
-        where = "" if feature is None else " WHERE feature = ? OR feature IS NULL"
+        """The newest event with the law state after it (`law_state` parsed); of `feature`,
+        if given."""
+        where, args = _of(feature)
         row = self.db.execute("SELECT id, part, after_decision, compensation_next, law_state,"
-                              f" program FROM events{where} ORDER BY id DESC LIMIT 1",
-                              () if feature is None else (feature,)).fetchone()
+                              f" program FROM events WHERE 1{where} ORDER BY id DESC LIMIT 1",
+                              args).fetchone()
         if row is None:
             return None
         keys = ("id", "part", "after_decision", "compensation_next", "law_state", "program")
@@ -628,13 +657,20 @@ class Store:
                             feature: str | None = None) -> float | None:
         """The compensation of the newest program dropped for an event after decision
         `decision_id` (None: before any) and before part `part` was ground, if any (of
-        `feature`, or of every feature, if given)."""
-        where = "" if feature is None else " AND (feature = ? OR feature IS NULL)"
+        `feature`, if given)."""
+        found = self.dropped_event_row(decision_id, part, feature=feature)
+        return None if found is None else found[1]
+
+    def dropped_event_row(self, decision_id: int | None, part: int, *,
+                          feature: str | None = None) -> tuple[int, float] | None:
+        """(part, compensation) of that newest program dropped for an event (see
+        `dropped_event_since`)."""
+        where, args = _of(feature)
         row = self.db.execute(
-            "SELECT compensation_next FROM events WHERE program IS NOT NULL AND part<=? AND "
+            "SELECT part, compensation_next FROM events WHERE program IS NOT NULL AND part<=? AND "
             f"COALESCE(after_decision, 0)>=?{where} ORDER BY id DESC LIMIT 1",
-            (part, decision_id or 0, *(() if feature is None else (feature,)))).fetchone()
-        return None if row is None else float(row[0])
+            (part, decision_id or 0, *args)).fetchone()
+        return None if row is None else (int(row[0]), float(row[1]))
 
     # --- alarms ---------------------------------------------------------------------------
     def add_alarm(self, alarm: NewAlarm) -> int:

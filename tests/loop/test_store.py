@@ -15,7 +15,7 @@ from ncpost.loop.store import DB_NAME, SCHEMA_VERSION, NewAlarm, Reading, Store
 
 def test_new_store_is_wal_and_versioned(tmp_path):
     with Store(tmp_path) as store:
-        assert store.version == SCHEMA_VERSION == 4
+        assert store.version == SCHEMA_VERSION == 5
         assert store.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         tables = {r[0] for r in store.db.execute("SELECT name FROM sqlite_master "
                                                  "WHERE type='table'")}

@@ -15,6 +15,7 @@ from support.run import ROOT, run_ncpost
 
 from ncpost.loop.store import (
     MAIN,
+    SCHEMA_VERSION,
     DropStatus,
     NewAlarm,
     NewDecision,
@@ -48,7 +49,7 @@ def test_a_version_3_state_migrates_to_main_and_keeps_its_history(old_state: Pat
     before = json.loads((OLD / "history_v3.json").read_text())
     alarms_before = json.loads((OLD / "alarms_v3.json").read_text())
     with Store(old_state) as store:
-        assert store.version == 4
+        assert store.version == SCHEMA_VERSION
         assert store.history() == [{**row, "feature": MAIN} for row in before]
         assert [a.to_dict() for a in store.alarms()] == [
             {**a, "feature": MAIN if a["part"] is not None else None} for a in alarms_before]
