@@ -167,6 +167,8 @@ class Dropper:
         self.retry = Retry(svc.drop_retry_min, svc.drop_retry_max)
         self._retry_at: float | None = None  # on `clock`: when to try the job folder again
         self._backoff = self.retry.first
+        self._settling = False  # the master was still settling at the last look
+        self._ready: str | None = None  # the sha256 of the master last said to be ready
 
     # --- the sink ------------------------------------------------------------------------------
     def handle(self, events: Sequence[Event], store: Store) -> None:
@@ -187,8 +189,10 @@ class Dropper:
         if latest is not None and latest.drop_status in (DropStatus.PENDING,
                                                          DropStatus.REFUSED):
             self.drop(latest)
-        elif any(self.store.uncleared(kind) for kind in MASTER_ALARMS):
-            self.check_master()  # no program waits, but the alarm clears once the master is good
+        elif self._settling or any(self.store.uncleared(kind) for kind in MASTER_ALARMS):
+            # no program waits, but the alarm clears (and `master_ready` is said) once the
+            # master is good
+            self.check_master()
 
     # --- one drop ------------------------------------------------------------------------------
     def _held(self) -> bool:
@@ -229,6 +233,8 @@ class Dropper:
                     ProgramDropped(decision.part, name, sha, str(decision.offset_next), ms)]
 
         self.transaction(body)
+        self._settling = False
+        self._say_ready(copy)
         self._retry_at = None
         self._backoff = self.retry.first
 
@@ -259,21 +265,32 @@ class Dropper:
         try:
             copy = self.master.copy(self.profile)
         except MasterUnsettled as exc:
-            self.log("master_settling", detail=str(exc))
+            if not self._settling:
+                self.log("master_settling", detail=str(exc))
+            self._settling = True
             self._retry_at = self.clock() + exc.wait
             return
         except MasterRefused as exc:
             why: str | None = str(exc)
         else:
             why = refusal(self.profile, copy)
+        self._settling = False
         if why is None:
             self._backoff = self.retry.first
             self.transaction(lambda: self._clear(*MASTER_ALARMS))
+            self._say_ready(copy)
             return
         self.transaction(lambda: [*self._clear(AlarmKind.MASTER_CHANGING),  # settled, refused
                                   *self._raise(AlarmKind.MASTER_REFUSED, why, None)])
         self._retry_at = self.clock() + self._backoff
         self._backoff = self.retry.after(self._backoff)
+
+    def _say_ready(self, copy: MasterCopy) -> None:
+        """`master_ready`, once per master content: complete, settled, programs are made from
+        it (what a user who copied a new master, and the demo, wait for)."""
+        if copy.sha256 != self._ready:
+            self._ready = copy.sha256
+            self.log("master_ready", master=str(copy.path), sha256=copy.sha256)
 
     def drop_reset(self) -> None:
         """After `ncpost state reset`: the master without shift into the job folder, once."""

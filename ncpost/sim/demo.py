@@ -64,6 +64,7 @@ DEMO_OUTPUTS = ("program", "tool-offset")
 TOOL_OFFSET_MASTER = "insert_35deg_linuxcnc_tool.ngc"  # the released master: T1 M6 G43
 DEMO_TOOL = 1
 DEMO_FEATURE = "main"
+MASTER_READY = b'"event": "master_ready"'  # the service's log line: programs can be made
 
 
 def scenario_path(name: str) -> Path:
@@ -316,6 +317,8 @@ class Demo:
              "--port", port, *(["--http", self.http] if self.http else [])],
             stdout=log, stderr=subprocess.STDOUT)
         try:
+            if self.output == "program":
+                self._wait_master_ready(service)
             yield service
         finally:
             if service.poll() is None:
@@ -458,6 +461,19 @@ class Demo:
             if time.monotonic() > deadline:
                 raise TimeoutError(f"the service did not take the {kind} event in time")
             time.sleep(0.01)
+
+    def _wait_master_ready(self, service: subprocess.Popen) -> None:
+        """Until the service says the master is ready (`master_ready`): the demo has just
+        copied it into its folder, and a first reading before `service.master_settle` has
+        passed would meet a master that may still be being written (a `master_changing`
+        alarm, right for a real copy, false for the demo's own)."""
+        log = self.folder / "state" / "serve.log"
+        deadline = time.monotonic() + self.profile.service.master_settle + 30
+        while MASTER_READY not in log.read_bytes():
+            self._check_alive(service)
+            if time.monotonic() > deadline:
+                raise TimeoutError("the service did not find the master ready in time")
+            time.sleep(0.02)
 
     def _check_alive(self, service: subprocess.Popen) -> None:
         if service.poll() is not None:

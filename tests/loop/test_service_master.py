@@ -154,3 +154,32 @@ def test_a_refused_master_at_start_clears_without_a_part(tmp_path):
         master.write_bytes(MASTER_A)
         wait_until(lambda: serve.events("alarm_cleared"), what="the alarm to clear")
     assert not (tmp_path / "jobs" / "O1234.nc").exists()  # no part, no program
+
+
+@pytest.mark.slow
+def test_master_ready_is_said_once_the_master_settled_and_a_master_being_written_still_alarms(
+        tmp_path: Path) -> None:
+    """What the demo waits for before its first part (a master it has just copied must not
+    look like one being written); a reading that meets a master really being written still
+    raises `master_changing`, and the new content is said ready once it has settled."""
+    settle = 1.0
+    profile = write_profile(tmp_path, service={"master_settle": settle, "hold_on": []})
+    master, inbox = tmp_path / "master.nc", tmp_path / "inbox"
+    master.write_bytes(MASTER_A)
+    written = time.time()
+    with Serve(profile) as serve:
+        ready = wait_until(lambda: serve.events("master_ready"), what="master_ready")[0]
+        assert time.time() - written >= settle  # not before it could have settled
+        assert ready["master"] == str(master) and not serve.events("alarm")
+        write_record(inbox, "000001.json", record_text(1, "9.4385"))
+        wait_until(lambda: serve.events("drop"), what="the first program")
+        assert not serve.events("alarm")  # the settled master: no false alarm
+        master.write_bytes(MASTER_B)  # a new master being copied in
+        write_record(inbox, "000002.json", record_text(2, "9.4362"))
+        alarm = wait_until(lambda: serve.events("alarm"), what="master_changing")[0]
+        assert alarm["kind"] == "master_changing" and alarm["part"] == 2
+        again = wait_until(lambda: serve.events("master_ready")[1:], timeout=10,
+                           what="the new master ready")[0]
+        assert [e["kind"] for e in serve.events("alarm_cleared")] == ["master_changing"]
+    assert again["sha256"] != ready["sha256"]
+    assert program_header(tmp_path / "jobs" / "O1234.nc")[0] == 3

@@ -158,3 +158,24 @@ def test_the_summary_names_the_parts_re_measured_only_when_there_were_any():
     assert result.to_dict()["remeasured"] == [2, 13]
     plain = summary_table(replace(result, remeasured=()), paper=False)
     assert plain == rows[:-1] and plain[-1][0] == "Cpk"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("scenario", ["table2", "stepped_shaft"])
+def test_the_demo_raises_no_false_master_changing_alarm_at_part_1(scenario):
+    """The demo copies the master into its folder just before it starts; it waits for the
+    service's `master_ready` before the first part, so no reading meets a master settling."""
+    proc = run_ncpost("demo", "--scenario", scenario, "--parts", "3", "--speed", "4", "--keep",
+                      "--json", timeout=120)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    folder = Path(json.loads(proc.stdout)["folder"])
+    try:
+        alarms = run_ncpost("alarm", "list", "--all", "--json", "--state", folder / "state")
+        log = [json.loads(line) for line in (folder / "state" / "serve.log").read_text()
+               .splitlines() if line.startswith("{")]
+    finally:
+        shutil.rmtree(folder, ignore_errors=True)
+    assert alarms.returncode == 0, alarms.stderr
+    assert json.loads(alarms.stdout) == []
+    kinds = [e["event"] for e in log]
+    assert kinds.index("master_ready") < kinds.index("record")
