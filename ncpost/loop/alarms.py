@@ -14,7 +14,7 @@ from enum import StrEnum
 from pathlib import Path
 
 from ncpost.fsutil import atomic_writer
-from ncpost.loop.events import AlarmCleared, AlarmRaised
+from ncpost.loop.events import AlarmCleared, AlarmRaised, AlarmRepeated
 from ncpost.loop.store import Alarm, NewAlarm, Store
 
 ALARM_DIR = "alarms"
@@ -86,11 +86,23 @@ KINDS: dict[AlarmKind, str] = {
 }
 
 
-def raise_alarm(store: Store, alarm: NewAlarm) -> list[AlarmRaised]:
-    """Inside a transaction: one alarm per standing condition, not one per reading."""
-    if store.uncleared(alarm.kind, feature=alarm.feature) is not None:
+def raise_alarm(store: Store, alarm: NewAlarm) -> list[AlarmRaised | AlarmRepeated]:
+    """Inside a transaction: one alarm per standing condition, not one per reading; an alarm
+    about one input that comes again before the condition cleared (bad records in a row)
+    counts it and names the latest, so none goes unseen and none floods the list."""
+    standing = store.uncleared(alarm.kind, feature=alarm.feature)
+    if standing is None:
+        return [AlarmRaised.of(store.add_alarm(alarm), alarm)]
+    if alarm.kind not in PER_INPUT:
         return []
-    return [AlarmRaised.of(store.add_alarm(alarm), alarm)]
+    count = standing.count + 1
+    message = f"the latest of {count} since {standing.raised_at}: {alarm.message}"
+    store.repeat_alarm(standing.id, message)
+    return [AlarmRepeated(standing.id, alarm.kind, alarm.part, count, message)]
+
+
+# each raised about one input (a file, a reading): a run of them is one alarm that counts them
+PER_INPUT = (AlarmKind.BAD_RECORD, AlarmKind.IMPLAUSIBLE, AlarmKind.FAULT)
 
 
 def clear_alarms(store: Store, kinds: Iterable[str],

@@ -64,6 +64,19 @@ class AlarmCleared(Event):
 
 
 @dataclass(frozen=True)
+class AlarmRepeated(Event):
+    """One more input of an open alarm's run (another bad record, another rejected reading):
+    the alarm counts it and says the latest."""
+
+    LOG: ClassVar[str] = "alarm_repeated"
+    id: int
+    kind: str
+    part: int | None
+    count: int
+    message: str
+
+
+@dataclass(frozen=True)
 class PartGap(Event):
     """Parts before `part` have no decision; `detail` says why, part by part."""
 

@@ -30,7 +30,7 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 from ncpost.loop.alarms import sync_alarm_files
-from ncpost.loop.events import AlarmCleared, AlarmRaised, Event
+from ncpost.loop.events import AlarmCleared, AlarmRaised, AlarmRepeated, Event
 from ncpost.loop.inbox import state_trouble
 from ncpost.loop.store import Store
 
@@ -79,7 +79,7 @@ class AlarmFileSink:
     retry = Retry(first=0.1, most=5.0)
 
     def handle(self, events: Sequence[Event], store: Store) -> None:
-        if any(isinstance(e, AlarmRaised | AlarmCleared) for e in events):
+        if any(isinstance(e, AlarmRaised | AlarmCleared | AlarmRepeated) for e in events):
             sync_alarm_files(store)
 
 

@@ -132,6 +132,8 @@ MIGRATIONS: tuple[str, ...] = (
     DROP TABLE events;
     ALTER TABLE events_by_feature RENAME TO events;
     CREATE INDEX events_feature ON events(feature, id);
+    -- an alarm about one input (a bad record, a rejected reading) counts the inputs of its run
+    ALTER TABLE alarms ADD COLUMN times INTEGER NOT NULL DEFAULT 1;
     """,
 )
 
@@ -259,6 +261,7 @@ class Alarm:
     ack_action: str | None = None
     resumed_by: str | None = None
     feature: str | None = None
+    count: int = 1  # the inputs of its run (an alarm about one input); 1 for the others
 
     @property
     def open(self) -> bool:
@@ -276,7 +279,7 @@ class Alarm:
             "cleared_at": self.cleared_at, "acked_at": self.acked_at,
             "resumed_at": self.resumed_at, "note": self.note, "acked_by": self.acked_by,
             "ack_cause": self.ack_cause, "ack_action": self.ack_action,
-            "resumed_by": self.resumed_by, "feature": self.feature,
+            "resumed_by": self.resumed_by, "feature": self.feature, "count": self.count,
         }
 
     def acknowledgement(self) -> str | None:
@@ -300,7 +303,7 @@ _DECISION_COLS = (
     " reason, law_state, in_force, oot_run, drop_status, program, program_sha256, feature"
 )
 _ALARM_COLS = ("id, kind, part, message, stops, raised_at, cleared_at, acked_at, resumed_at, note,"
-               " acked_by, ack_cause, ack_action, resumed_by, feature")
+               " acked_by, ack_cause, ack_action, resumed_by, feature, times")
 
 
 def _of(feature: str | None, column: str = "feature") -> tuple[str, tuple[str, ...]]:
@@ -680,6 +683,14 @@ class Store:
             " VALUES(?,?,?,?,?,?)",
             (alarm.kind, alarm.part, alarm.message, int(alarm.stops), now(), alarm.feature))
         return int(cur.lastrowid)
+
+    def repeat_alarm(self, alarm_id: int, message: str) -> int:
+        """Inside a transaction: one more input of an open alarm's run, `message` the latest's
+        text; returns how many the run has now."""
+        self.db.execute("UPDATE alarms SET times = times + 1, message = ? WHERE id = ?",
+                        (message, alarm_id))
+        return int(self.db.execute("SELECT times FROM alarms WHERE id = ?",
+                                   (alarm_id,)).fetchone()[0])
 
     def alarms(self, *, open_only: bool = False) -> list[Alarm]:
         rows = self.db.execute(f"SELECT {_ALARM_COLS} FROM alarms ORDER BY id").fetchall()

@@ -157,7 +157,7 @@ class Outbox:
         return _payload({"machine": self.machine, "alarms": [
             {"id": a.id, "kind": a.kind, "part": a.part, "message": a.message,
              "stops_compensation": a.stops, "holding": a.holding, "raised_at": a.raised_at,
-             "cleared": a.cleared_at is not None}
+             "cleared": a.cleared_at is not None, "count": a.count}
             for a in self.store.alarms(open_only=True)]})
 
 

@@ -52,7 +52,8 @@ def test_a_version_3_state_migrates_to_main_and_keeps_its_history(old_state: Pat
         assert store.version == SCHEMA_VERSION
         assert store.history() == [{**row, "feature": MAIN} for row in before]
         assert [a.to_dict() for a in store.alarms()] == [
-            {**a, "feature": MAIN if a["part"] is not None else None} for a in alarms_before]
+            {**a, "feature": MAIN if a["part"] is not None else None, "count": 1}
+            for a in alarms_before]
         assert {r["feature"] for r in store.readings() if r["status"] != "bad"} == {MAIN}
         assert store.decided_features() == [MAIN]
         # the old names answer as before, and the same for main
