@@ -9,6 +9,7 @@ from decimal import Decimal
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
+from support.text import any_text
 
 from ncpost.errors import BadInput
 from ncpost.gauge.records import (
@@ -360,10 +361,10 @@ def test_the_bounds_themselves_are_accepted() -> None:
 
 
 _JSON_VALUES = st.one_of(
-    st.none(), st.booleans(), st.integers(), st.floats(), st.text(max_size=20),
+    st.none(), st.booleans(), st.integers(), st.floats(), any_text(max_size=20),
     st.sampled_from(["", " ", "mm", "inch", "2026-12-14T10:31:02Z", "0001-01-01T00:00:00+14:00",
                      "9999-12-31T23:59:59-01:00", "2026-12-14T10:31:02"]),
-    st.lists(st.integers(), max_size=2), st.dictionaries(st.text(max_size=3), st.integers(),
+    st.lists(st.integers(), max_size=2), st.dictionaries(any_text(max_size=3), st.integers(),
                                                          max_size=2))
 
 

@@ -8,6 +8,7 @@ import re
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from support.text import any_text
 
 from ncpost.web.address import parse_listen, url_of
 from ncpost.web.feed import Cursor
@@ -134,7 +135,7 @@ def test_urls():
 
 
 
-@given(st.text(max_size=40))
+@given(any_text(max_size=40))
 def test_any_listen_text_is_an_address_or_a_clear_error(text):
     try:
         host, port = parse_listen(text)
@@ -145,9 +146,9 @@ def test_any_listen_text_is_an_address_or_a_clear_error(text):
 
 
 JSON = st.recursive(st.none() | st.booleans() | st.integers() | st.floats(allow_nan=False)
-                    | st.text(max_size=30),
+                    | any_text(max_size=30),
                     lambda inner: st.lists(inner, max_size=3)
-                    | st.dictionaries(st.text(max_size=8), inner, max_size=4), max_leaves=8)
+                    | st.dictionaries(any_text(max_size=8), inner, max_size=4), max_leaves=8)
 # any code point, lone surrogates (JSON can carry them as \udxxx) and controls included
 ANY_TEXT = st.text(st.characters(categories=["L", "N", "P", "S", "Z", "Cc", "Cs"]), max_size=250)
 FIELDS = st.dictionaries(st.sampled_from(["by", "cause", "action", "note", "other"]),
