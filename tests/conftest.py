@@ -24,23 +24,39 @@ settings.register_profile("ncpost", deadline=None, print_blob=True,
 settings.load_profile("ncpost")
 
 
+class Overran(BaseException):
+    """A command run by `cli` took longer than its timeout. Not an Exception: the command's own
+    `except Exception` (its loop's guard, `ncpost.cli.run`'s last line of defence) lets it by."""
+
+
 @pytest.fixture
 def cli(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch):
-    """`cli(*args, cwd=None)`: the command line run in this process, as `ncpost.cli.main` runs
-    it, without a Python start-up (about a second each on a loaded machine); the answer has
-    returncode, stdout and stderr as from subprocess.run. Tests of the installed entry point
-    and of signals still run `ncpost` as a subprocess (`run_ncpost`)."""
+    """`cli(*args, cwd=None, timeout=60)`: the command line run in this process, as
+    `ncpost.cli.main` runs it, without a Python start-up (about a second each on a loaded
+    machine); the answer has returncode, stdout and stderr as from subprocess.run. A command
+    still running after `timeout` s fails the test (a refusal that regressed into starting
+    `serve`'s loop would otherwise hang it): SIGALRM interrupts it. Tests of the installed entry
+    point and of signals still run `ncpost` as a subprocess (`run_ncpost`)."""
     from ncpost.cli import run
 
-    def call(*args: object, cwd: Path | None = None) -> subprocess.CompletedProcess[str]:
+    def call(*args: object, cwd: Path | None = None,
+             timeout: float = 60) -> subprocess.CompletedProcess[str]:
         argv = [str(a) for a in args]
+
+        def overran(signum: int, frame: object) -> None:
+            raise Overran(f"`ncpost {' '.join(argv)}` still ran after {timeout} s")
+
         if cwd is not None:
             monkeypatch.chdir(cwd)
         capsys.readouterr()
-        handlers = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+        handlers = {sig: signal.getsignal(sig)
+                    for sig in (signal.SIGTERM, signal.SIGINT, signal.SIGALRM)}
+        signal.signal(signal.SIGALRM, overran)
+        signal.setitimer(signal.ITIMER_REAL, timeout)
         try:
             code = run(argv)
         finally:  # a command that got as far as its signal handlers leaves pytest's alone
+            signal.setitimer(signal.ITIMER_REAL, 0)
             for sig, handler in handlers.items():
                 signal.signal(sig, handler)
         out, err = capsys.readouterr()

@@ -7,7 +7,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-from support.run import run_ncpost
 
 from ncpost.errors import BadInput
 from ncpost.laws import make_law
@@ -123,11 +122,11 @@ def test_bad_feature_tables_are_one_line_naming_the_key_and_value(data, problem)
     assert refused.value.one_line() == f"shaft.toml: {problem}"
 
 
-def test_a_bad_feature_in_a_file_is_exit_2_with_one_line(tmp_path: Path) -> None:
+def test_a_bad_feature_in_a_file_is_exit_2_with_one_line(tmp_path: Path, cli) -> None:
     text = SHAFT.read_text().replace('name = "od3"', 'name = "od 3"')
     path = tmp_path / "shaft.toml"
     path.write_text(text)
-    done = run_ncpost("profile", "show", str(path))
+    done = cli("profile", "show", path)
     assert done.returncode == 2 and done.stdout == ""
     assert done.stderr == (f"ncpost: {path}: key 'feature[3].name': a feature name is letters, "
                            "digits, '_' or '-', at most 32 characters (got 'od 3')\n")

@@ -16,7 +16,9 @@ from support.service import (
     InProcessService,
     program_header,
     record_text,
+    start_intake,
     wait_until,
+    write_profile,
     write_record,
 )
 
@@ -109,12 +111,17 @@ def test_a_robust_restart_event_is_kept_in_the_law_state_across_a_service_restar
     ('{"event": "dress"}', "key 'at': missing key"),
 ])
 def test_a_bad_event_record_is_a_bad_record_naming_the_key(tmp_path, text, words):
-    with Running(tmp_path, "robust") as run:
-        write_record(tmp_path / "inbox", "event-bad.json", text)
-        wait_until(lambda: run.events("alarm"), timeout=15, what="the alarm")
-        alarm = run.events("alarm")[0]
-        assert alarm["kind"] == "bad_record"
-        assert "event-bad.json" in alarm["message"] and words in alarm["message"]
+    # one turn of the service's loop, by hand: no settling wait for a file that will not parse
+    write_profile(tmp_path, law="robust", service={"settle": 0})
+    intake = start_intake(tmp_path)
+    try:
+        write_record(intake.inbox, "event-bad.json", text)
+        intake.run()
+        alarm = intake.events("alarm")[0]
+    finally:
+        intake.close()
+    assert alarm["kind"] == "bad_record"
+    assert "event-bad.json" in alarm["message"] and words in alarm["message"]
 
 
 @pytest.mark.slow

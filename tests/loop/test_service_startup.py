@@ -22,10 +22,10 @@ from ncpost.loop.store import DB_NAME, Reading, Store
     ({"law_params": {"params.rhoo": 1}}, "rhoo"),
     ({"law_params": {"params.rho": 5}}, "rho"),
 ])
-def test_a_bad_law_with_a_gauge_port_says_so(tmp_path, settings, says):
+def test_a_bad_law_with_a_gauge_port_says_so(tmp_path, cli, settings, says):
     profile = write_profile(tmp_path, **settings)
-    done = ncpost("serve", "--profile", str(profile), "--port", str(tmp_path / "no-such-tty"),
-                  cwd=tmp_path)
+    done = cli("serve", "--profile", profile, "--port", tmp_path / "no-such-tty", cwd=tmp_path,
+               timeout=20)
     assert done.returncode == 2, done.stderr
     [line] = done.stderr.strip().splitlines()
     assert line.startswith("ncpost: ") and says in line and "RuntimeError" not in line

@@ -318,6 +318,9 @@ class InProcessService:
 
     def __exit__(self, *exc: object) -> None:
         self.stop.set()
+        # the loop waits on its watcher for up to half a second between turns: wake it now
+        # (a signal handler cannot; this test thread holds no lock the loop's thread needs)
+        self.service.watcher.wake.set()
         self.thread.join(10)
         assert not self.thread.is_alive()
 
