@@ -79,16 +79,17 @@ class Archive:
         fsync_dir(path.parent)
 
     def quarantine(self, path: Path) -> None:
-        """Move an inbox entry that is no record file aside as it is, never opened: a rename
+        """Move an inbox entry that is no record file aside as it is, never opened or followed:
         into archive/bad/, or, with the state on another file system (a FIFO or a directory
-        cannot be copied), into the inbox's hidden `.bad/` folder, which is never read."""
+        cannot be copied), into the inbox's hidden `.bad/` folder, which is never read.
+
+        Link + unlink as in `keep` (a rename out of the watched inbox held every later event
+        0.5 s); a directory, which takes no hard link, is renamed. A link made before a crash
+        is known by its inode: the entry is never put aside twice."""
         for folder in (self.root / BAD_DIR, self.inbox / QUARANTINE):
             folder.mkdir(parents=True, exist_ok=True)
-            n = 0
-            while os.path.lexists(target := archive_name(folder, path.name, n)):
-                n += 1
             try:
-                os.rename(path, target)
+                target = self._put_aside(path, folder)
             except FileNotFoundError:
                 return
             except OSError as exc:
@@ -99,3 +100,23 @@ class Archive:
             fsync_dir(path.parent)
             self.log("quarantined", record=shown(path.name), to=shown(target))
             return
+
+    @staticmethod
+    def _put_aside(path: Path, folder: Path) -> Path:
+        """`path` into `folder` under a free archive name; the name it has there."""
+        entry = os.lstat(path)
+        n = 0
+        while os.path.lexists(target := archive_name(folder, path.name, n)):
+            if os.path.samestat(os.lstat(target), entry):  # linked before a crash
+                path.unlink()
+                return target
+            n += 1
+        try:
+            os.link(path, target, follow_symlinks=False)
+        except OSError as exc:
+            if exc.errno not in (errno.EPERM, errno.EMLINK):  # EPERM: a directory
+                raise
+            os.rename(path, target)
+        else:
+            path.unlink()
+        return target

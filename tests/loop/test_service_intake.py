@@ -25,7 +25,9 @@ from support.service import (
     write_record,
 )
 
+from ncpost.loop.archive import Archive
 from ncpost.loop.store import Store
+from ncpost.loop.watcher import InboxWatcher
 
 
 @pytest.fixture
@@ -133,6 +135,39 @@ def test_a_poison_pill_is_quarantined_once_and_the_next_part_is_decided(intake, 
     again.run()
     assert again.events("record_bad") == [] and again.left_in_inbox() == []
     again.close()
+
+
+@pytest.mark.parametrize("make", [_fifo, _socket, _symlink_to("/dev/zero"),
+                                  _text("not JSON")], ids=["fifo", "socket", "link", "file"])
+def test_a_pill_put_aside_holds_up_no_later_record(tmp_path, make):
+    """Quarantined by link + unlink, not a rename out of the watched inbox: watchdog held such
+    an unpaired move 0.5 s, and every event queued behind it (the next record) with it."""
+    inbox, bad = tmp_path / "inbox", tmp_path / "state" / "archive" / "bad"
+    (inbox / "rejected").mkdir(parents=True)
+    watcher = InboxWatcher([inbox, inbox / "rejected"])
+    watcher.start()
+    try:
+        watcher.take()
+        make(pill := inbox / "pill.json")
+        wait_until(lambda: watcher.take(), what="the pill offered")
+        began = time.monotonic()
+        Archive(tmp_path / "state", inbox, log=lambda *a, **k: None).quarantine(pill)
+        write_record(inbox, "000001.json", record_text(1, "9.4380"))
+        wait_until(lambda: inbox / "000001.json" in watcher.take(), what="the record offered")
+        assert time.monotonic() - began < 0.45  # held: 0.5 s at least
+    finally:
+        watcher.stop()
+    assert [p.name for p in bad.iterdir()] == ["pill.json"] and not pill.exists()
+
+
+def test_a_pill_linked_aside_before_a_crash_is_not_put_aside_twice(tmp_path):
+    inbox, bad = tmp_path / "inbox", tmp_path / "state" / "archive" / "bad"
+    inbox.mkdir()
+    bad.mkdir(parents=True)
+    _fifo(pill := inbox / "pill.json")
+    os.link(pill, bad / "pill.json")  # the crash came between the link and the unlink
+    Archive(tmp_path / "state", inbox, log=lambda *a, **k: None).quarantine(pill)
+    assert [p.name for p in bad.iterdir()] == ["pill.json"] and not pill.exists()
 
 
 def test_nothing_outside_the_inbox_is_touched(intake):
