@@ -98,10 +98,16 @@ class Loop:
         self.start_listener()
         return self
 
-    def finish(self, timeout: float = 20.0) -> None:
-        """Wait until the emulator has served its whole source and the reader took it."""
+    def finish(self, lines: int, timeout: float = 20.0) -> None:
+        """Wait until the emulator has served its whole source and the reader took it: `lines`
+        lines read (accepted or rejected) by the current listener, and only then stop it. The
+        emulator's end is no proof: its drain stops waiting for a reader that takes nothing for
+        DRAIN_LIMIT (5 s), and a listener stalled that long in one fsync on a loaded, shared
+        disk was then stopped with half the lines unread (529 of 1000; a 6 s stall at record
+        500 gives 519 every time)."""
         self.emulator_thread.join(timeout)
         assert not self.emulator_thread.is_alive(), "the emulator did not finish"
+        wait_for(lambda: self.lines_read() >= lines, timeout)
         self.stop_listener.set()
         for thread in self._threads:
             thread.join(5)
@@ -113,6 +119,10 @@ class Loop:
         for thread in [self.emulator_thread, *self._threads]:
             thread.join(5)
         self.emulator.close()
+
+    def lines_read(self) -> int:
+        stats = self.listener.stats
+        return stats.get("accepted", 0) + stats.get("rejected", 0)
 
     def kinds(self, event: str) -> list[Any]:
         return [e.get("reason") for e in self.events if e["event"] == event]
@@ -128,7 +138,7 @@ def assert_in_order(found: list[dict[str, Any]], expected: list[Decimal]) -> Non
 def test_a_thousand_readings_arrive_once_each_in_order(tmp_path: Path, mode: str) -> None:
     expected = values(1000)
     with Loop(tmp_path, expected, mode=mode, interval=0.0005) as loop:
-        loop.finish(timeout=90)  # 2-5 s alone; fsync-bound, 20 s on a disk shared with others
+        loop.finish(1000, timeout=90)  # 2-5 s alone; fsync-bound, 20 s on a shared disk
     found = records(loop.inbox)
     assert len(found) == 1000
     assert_in_order(found, expected)
@@ -150,7 +160,7 @@ def test_every_fault_in_request_mode_is_rejected_logged_and_retried(tmp_path: Pa
     faults = {3: Fault.GARBLED, 5: Fault.FAULT, 7: Fault.LOST, 9: [Fault.GARBLED, Fault.LOST],
               12: Fault.XOFF, 15: Fault.DISCONNECT}
     with Loop(tmp_path, expected, faults=faults) as loop:
-        loop.finish()
+        loop.finish(20 + 3)
     # the part stays in the gauge after a bad answer, so the retry reads it: nothing is missing
     assert_in_order(records(loop.inbox), expected)
     bad = rejected(loop.inbox)
@@ -172,7 +182,7 @@ def test_every_fault_in_free_mode_spoils_only_its_own_line(tmp_path: Path) -> No
     faults = {3: Fault.GARBLED, 5: Fault.FAULT, 7: Fault.LOST, 12: Fault.XOFF,
               15: Fault.DISCONNECT}
     with Loop(tmp_path, expected, mode="free", interval=0.01, faults=faults) as loop:
-        loop.finish()
+        loop.finish(17 + 2)
     # free-running, a spoiled line is gone; a paused (XOFF) or cut-off line still arrives
     kept = [v for i, v in enumerate(expected, start=1) if i not in (3, 5, 7)]
     found = records(loop.inbox)
@@ -193,7 +203,7 @@ def test_disconnects_mid_series_lose_and_double_nothing(tmp_path: Path, mode: st
     expected = values(200)
     faults = {60: Fault.DISCONNECT, 140: Fault.DISCONNECT}
     with Loop(tmp_path, expected, mode=mode, interval=0.001, faults=faults) as loop:
-        loop.finish()
+        loop.finish(200)
     assert_in_order(records(loop.inbox), expected)
     assert loop.listener.stats["port_lost"] == 2
     events = [e["event"] for e in loop.events]
@@ -207,7 +217,7 @@ def test_implausible_readings_are_kept_aside_with_their_own_part_number(tmp_path
     series = [Decimal("9.4350"), Decimal("12.0000"), Decimal("9.4360"), Decimal("-1.0000"),
               Decimal("61.0000"), Decimal("9.9351"), Decimal("9.9350"), Decimal("9.4370")]
     with Loop(tmp_path, series, range_max=60.0) as loop:
-        loop.finish()
+        loop.finish(len(series))
     assert dims(records(loop.inbox)) == [Decimal("9.4350"), Decimal("9.4360"),
                                          Decimal("9.9350"), Decimal("9.4370")]
     assert [r["part"] for r in records(loop.inbox)] == [1, 3, 7, 8]
@@ -236,7 +246,7 @@ def test_a_restart_continues_the_count(tmp_path: Path) -> None:
         assert first >= 5 and not loop.listener.connected.is_set()
         # the emulator saw its reader go (EIO on the master) and waits for the next one
         loop.start_listener(loop.new_listener())
-        loop.finish()
+        loop.finish(len(expected) - first)
     found = records(loop.inbox)
     assert_in_order(found, expected)
     assert loop.listener.stats["accepted"] == len(expected) - first
@@ -470,7 +480,7 @@ def test_the_emulator_takes_values_from_a_callable(tmp_path: Path) -> None:
         return next(parts)  # StopIteration ends the emulator
 
     with Loop(tmp_path, grinder, mode="free") as loop:
-        loop.finish()
+        loop.finish(5)
     assert_in_order(records(loop.inbox), values(5))
 
 
