@@ -11,7 +11,7 @@ from decimal import Decimal
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from support.core import FAULT, Core, core_profile
+from support.core import FAULT, Core, closed_loop, core_profile
 from support.service import uncompensated
 
 from ncpost.laws import LAWS, dec, law_from_state, make_law, register
@@ -28,24 +28,6 @@ from ncpost.profile import Profile
 PARTS = 20
 GONE = 8
 LAW = {"e_lim": 0.0001}  # changes the compensation at most parts: a pairing off by one shows
-
-
-def closed_loop(profile: Profile, values: list[Decimal], queue: int, missing: set[int]
-                ) -> list[tuple[int, float, str, float]]:
-    """The machine's loop with the law alone (tests/loop/test_pairing.py): the program made after
-    part k grinds part k+1+Q on; a part with no reading drops no program."""
-    law = make_law(profile)
-    made_for: dict[int, float] = {}
-    in_folder = 0.0
-    rows = []
-    for k, value in enumerate(values, start=1):
-        in_folder = made_for.get(k, in_folder)
-        if k in missing:
-            continue
-        decision = law.update(float(value + dec(in_folder)), in_folder, part=k)
-        rows.append((k, in_folder, decision.action, decision.compensation_next))
-        made_for[k + 1 + queue] = decision.compensation_next
-    return rows
 
 
 def ground(core: Core, values: list[Decimal], queue: int, missing: dict[int, str]) -> None:

@@ -1,8 +1,10 @@
 """Pairing by part number, end to end: with parts queued between grinder and gauge, every
 decision learns from the compensation its part really was ground with, also after a part that
-has no usable reading (rejected by the listener, rejected by the service, never recorded), and
-across a SIGKILL and restart. The truth comes from the machine's side: the COM in the header of
-the program that was in the job folder when each part was ground."""
+has no usable reading, across a SIGKILL and restart, and with a free-running gauge through the
+listener. The truth comes from the machine's side: the COM in the header of the program that
+was in the job folder when each part was ground. Every kind of gap (rejected by the listener,
+rejected by the service, never recorded) at every queue is decided in-process in
+tests/loop/test_decide.py."""
 
 from __future__ import annotations
 
@@ -10,51 +12,28 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
+from support.core import closed_loop
 from support.service import (
     Missing,
     Serve,
     emulated_gauge,
     grind,
     history,
-    record_text,
-    rejected_text,
     uncompensated,
     wait_until,
     write_profile,
-    write_record,
     write_series,
 )
 
 from ncpost.laws import dec, make_law
 from ncpost.loop.store import DecisionRow, Store
-from ncpost.profile import Profile, load_profile
+from ncpost.profile import load_profile
 
 PARTS = 20
 GONE = 8  # the part whose reading goes missing
 # A dead band this narrow changes the compensation at most parts, so a part paired with the
 # program of its neighbour shows (asserted below, not assumed).
 LAW = {"e_lim": 0.0001}
-
-
-def closed_loop(profile: Profile, values: list[Decimal], queue: int,
-                missing: set[int]) -> list[tuple[int, float, str, float]]:
-    """The loop as the machine runs it, the law in this process: the program made after the
-    decision on part k grinds part k+1+Q on; a part with no reading gets no decision, so it
-    drops no program and the one before stays in the job folder.
-    (part, applied, action, compensation_next) per decision."""
-    law = make_law(profile)
-    made_for: dict[int, float] = {}
-    in_folder = 0.0
-    rows = []
-    for k, value in enumerate(values, start=1):
-        in_folder = made_for.get(k, in_folder)
-        if k in missing:
-            continue
-        decision = law.update(float(value + dec(in_folder)), in_folder, part=k)
-        assert decision.action != "remeasure"
-        rows.append((k, in_folder, decision.action, decision.compensation_next))
-        made_for[k + 1 + queue] = decision.compensation_next
-    return rows
 
 
 def final_decisions(state: Path) -> list[DecisionRow]:
@@ -68,9 +47,10 @@ def alarms(state: Path) -> list[tuple[str, int | None, str]]:
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize(("how", "queue", "restart"), [
-    ("rejected", 2, False), ("implausible", 1, False), ("lost", 2, False), ("rejected", 1, True),
-])
+# One run end to end, with a SIGKILL and restart at the gap; every kind of gap (rejected,
+# implausible, lost) at queues 0-3 is decided in-process in tests/loop/test_decide.py
+# (test_each_part_learns_from_its_own_program_also_after_a_gap).
+@pytest.mark.parametrize(("how", "queue", "restart"), [("rejected", 1, True)])
 def test_after_a_part_with_no_decision_each_part_learns_from_its_own_program(
         tmp_path: Path, how: Missing, queue: int, restart: bool) -> None:
     profile_path = write_profile(tmp_path, process={"queue": queue}, service={"hold_on": []},
@@ -159,29 +139,3 @@ def test_free_running_gauge_with_a_garbled_line_through_the_listener(tmp_path: P
     (alarm,) = [a for a in alarms(state) if a[0] == "fault"]
     assert alarm[1] == 3 and "garbled" in alarm[2]
     assert [h["part"] for h in history(state)] == [k for k, _ in good]
-
-
-@pytest.mark.slow
-def test_a_longer_gap_names_each_part_and_alarms_for_those_with_no_reading(
-        tmp_path: Path) -> None:
-    inbox = tmp_path / "inbox"
-    with Serve(write_profile(tmp_path, service={"hold_on": []})) as serve:
-        write_record(inbox, "1.json", record_text(1, "9.4360"))
-        write_record(inbox / "rejected", "3.json",
-                     rejected_text(3, measured_at="2026-12-14T10:00:03.000Z"))
-        wait_until(lambda: serve.events("drop") and serve.events("alarm"), what="1 and 3")
-        write_record(inbox, "6.json", record_text(6, "9.4355"))  # 2, 4, 5: nothing came
-        wait_until(lambda: len(serve.events("drop")) == 2, what="part 6")
-        write_record(inbox, "7.json", record_text(7, "9.4352"))
-        wait_until(lambda: len(serve.events("drop")) == 3, what="part 7")
-        gaps = [(e["part"], e["after"], e["missing"]) for e in serve.events("part_gap")]
-    detail = ("no decision for parts 2-5 (2: no reading came; 3: rejected: fault: the counter "
-              "sent a '?' fault record; 4: no reading came; 5: no reading came)")
-    reasons = [h["reason"] for h in history(tmp_path / "state")]
-    assert [r.endswith(f"; {detail}") for r in reasons] == [False, True, False]
-    assert gaps == [(6, 1, 4)]
-    found = [(kind, part, message) for kind, part, message in alarms(tmp_path / "state")]
-    assert found == [("fault", 3, "part 3: fault: the counter sent a '?' fault record"),
-                     ("part_missing", 2, f"{detail}, seen at part 6")]
-    with Store(tmp_path / "state", create=False) as store:  # part 7 followed part 6: cleared
-        assert all(a.cleared_at is not None for a in store.alarms())

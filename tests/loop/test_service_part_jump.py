@@ -29,8 +29,10 @@ def decide(root: Path, part: int, size: str = "9.4380") -> None:
 
 @pytest.mark.slow
 # 999_999_998: the test decides the part after it too, and 999_999_999 is the largest part
-# number a record may carry (a larger one is a bad record, tests/loop/test_service_intake.py)
-@pytest.mark.parametrize("jump", [1000000, 999_999_998, 3 + 101])
+# number a record may carry (a larger one is a bad record, tests/loop/test_service_intake.py).
+# One run end to end (the confirmation from another process); the jumps of 101 and 1000000
+# are decided in-process in tests/loop/test_decide.py (test_a_part_number_jump_waits_...).
+@pytest.mark.parametrize("jump", [999_999_998])
 def test_a_part_number_jump_waits_for_a_confirmation(tmp_path: Path, jump: int) -> None:
     profile = write_profile(tmp_path, service={"hold_on": [], "max_part_jump": 100})
     state, job = tmp_path / "state", tmp_path / "jobs" / "O1234.nc"
@@ -57,9 +59,7 @@ def test_a_part_number_jump_waits_for_a_confirmation(tmp_path: Path, jump: int) 
     assert (state / "archive" / "jump.json").is_file()
 
 
-@pytest.mark.slow
-def test_confirming_a_part_that_does_not_wait_says_so(tmp_path: Path) -> None:
-    with Serve(write_profile(tmp_path)):
-        pass
-    done = ncpost("state", "confirm-part", "12", "--state", str(tmp_path / "state"))
+def test_confirming_a_part_that_does_not_wait_says_so(tmp_path: Path, cli) -> None:
+    Store(tmp_path / "state").close()  # the state a service made, with no reading in it
+    done = cli("state", "confirm-part", "12", "--state", tmp_path / "state")
     assert done.returncode == 2 and "no reading of part 12" in done.stderr

@@ -41,7 +41,6 @@ def decisions(state: Path) -> list[tuple[int, str, float]]:
         return [(h["part"], h["action"], h["measured"]) for h in store.history()]
 
 
-@pytest.mark.slow
 def test_without_a_gauge_port_it_decides_on_the_first_reading(tmp_path):
     with Running(tmp_path) as run:
         write_record(tmp_path / "inbox", "000001.json", record_text(1, "9.4450"))
@@ -57,7 +56,6 @@ def test_without_a_gauge_port_it_decides_on_the_first_reading(tmp_path):
                                                          ).compensation_next
 
 
-@pytest.mark.slow
 def test_the_second_reading_is_the_one_learned_from(tmp_path):
     inbox = tmp_path / "inbox"
     asked: list[tuple[int, float]] = []
@@ -81,7 +79,6 @@ def test_the_second_reading_is_the_one_learned_from(tmp_path):
                         ("000002.json", "applied")]
 
 
-@pytest.mark.slow
 def test_no_second_reading_alarms_and_decides_on_the_first(tmp_path):
     with Running(tmp_path, lambda part, timeout: None) as run:
         write_record(tmp_path / "inbox", "000001.json", record_text(1, "9.4450"))
@@ -207,7 +204,6 @@ def test_remeasure_through_the_real_gauge_free_running(tmp_path):
     assert len(emulator.sent) == 3  # part 1, its re-measure, part 2
 
 
-@pytest.mark.slow
 def test_a_gap_before_a_remeasured_part_is_told_once_by_its_final_decision(tmp_path):
     inbox = tmp_path / "inbox"
 

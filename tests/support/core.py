@@ -8,7 +8,7 @@ from decimal import Decimal
 from typing import Any
 
 from ncpost.gauge.plausibility import implausible
-from ncpost.laws import make_law
+from ncpost.laws import dec, make_law
 from ncpost.loop.decide import Decider, Outcome, Policy, committed_law_state
 from ncpost.loop.history import MemoryHistory
 from ncpost.loop.store import DecisionRow
@@ -27,6 +27,27 @@ def core_profile(*, process: dict[str, Any] | None = None,
         "nc": {"dialect": "fanuc", "program_name": "O1234", "extension": ".nc"},
         "service": {"hold_on": [], **(service or {})},
     })
+
+
+def closed_loop(profile: Profile, values: list[Decimal], queue: int,
+                missing: set[int]) -> list[tuple[int, float, str, float]]:
+    """The loop as the machine runs it, with the law alone: the program made after the
+    decision on part k grinds part k+1+Q on; a part with no reading gets no decision, so it
+    drops no program and the one before stays in the job folder.
+    (part, applied, action, compensation_next) per decision."""
+    law = make_law(profile)
+    made_for: dict[int, float] = {}
+    in_folder = 0.0
+    rows = []
+    for k, value in enumerate(values, start=1):
+        in_folder = made_for.get(k, in_folder)
+        if k in missing:
+            continue
+        decision = law.update(float(value + dec(in_folder)), in_folder, part=k)
+        assert decision.action != "remeasure"
+        rows.append((k, in_folder, decision.action, decision.compensation_next))
+        made_for[k + 1 + queue] = decision.compensation_next
+    return rows
 
 
 @dataclass
