@@ -64,6 +64,12 @@ DEMO_OUTPUTS = ("program", "tool-offset")
 TOOL_OFFSET_MASTER = "insert_35deg_linuxcnc_tool.ngc"  # the released master: T1 M6 G43
 DEMO_TOOL = 1
 DEMO_FEATURE = "main"
+# One turn of the service's loop on a loaded machine: the reading taken, decided, the program
+# rewritten and written (CPU and local files only). The demo's waits for the service add it
+# to the service's own bounded waits, read from the profile (DemoWaits).
+SERVICE_TURN = 30.0
+# drop failures that hold until an operator acts: the demo stops at once with the reason
+HOLDING_DROP_FAILURES = frozenset({"tool_table_edited", "control_refused", "master_refused"})
 
 
 def scenario_path(name: str) -> Path:
@@ -188,6 +194,8 @@ class Demo:
             raise BadInput("--output tool-offset needs --control linuxcnc (the tool table is "
                            "LinuxCNC's)", key="--output")
         self.control, self.output = control, output
+        self._log_read = 0  # how far the service's log has been read for drop failures
+        self._drop_failures: list[str] = []
         from ncpost.laws import make_law
         from ncpost.sim.bench import plant_of
 
@@ -408,7 +416,7 @@ class Demo:
         """The program once every feature's header line is for `part` or later."""
         from ncpost.sim.grinder import FEATURE_HEADER
 
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + self._decision_bound()
         while time.monotonic() < deadline:
             self._check_alive(service)
             try:
@@ -452,7 +460,7 @@ class Demo:
         """An event record into the inbox, and wait until the service has applied it."""
         record = write_event(self.folder / "inbox",
                              ProcessEvent(kind, datetime.now(UTC), part))
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + self._decision_bound()
         while record.exists():
             self._check_alive(service)
             if time.monotonic() > deadline:
@@ -469,9 +477,10 @@ class Demo:
         With the tool-offset output: the master, once the tool table holds `part`'s value."""
         if self.output == "tool-offset":
             return self._wait_tool_offset(part, service)
-        deadline = time.monotonic() + 30
+        deadline = time.monotonic() + self._decision_bound()
         while time.monotonic() < deadline:
             self._check_alive(service)
+            self._check_not_held(part)
             try:
                 text = program.read_text(encoding="utf-8")
                 if (program_part(text) or 0) >= part:
@@ -486,9 +495,11 @@ class Demo:
         from ncpost.outputs.linuxcnc import state_file
 
         path = state_file(self.folder / "state", DEMO_FEATURE)
-        deadline = time.monotonic() + 60  # a write waits for LinuxCNC's idle interpreter
+        # the writer's own worst case (its idle wait, the MDI, the read-backs) on top
+        deadline = time.monotonic() + self._decision_bound() + self._longest_write()
         while time.monotonic() < deadline:
             self._check_alive(service)
+            self._check_not_held(part)
             with contextlib.suppress(FileNotFoundError, ValueError):
                 entry = load_state(path).get(DEMO_TOOL)
                 if entry is not None and entry.pending is None and (entry.part or 0) >= part:
@@ -496,6 +507,42 @@ class Demo:
             time.sleep(0.005)
         raise TimeoutError(f"the service did not write tool T{DEMO_TOOL}'s offset for part "
                            f"{part} in time")
+
+    def _decision_bound(self) -> float:
+        """How long the service may take from a reading to its program in the job folder:
+        the gauge's settle, the master's settle, one drop retry, a loop turn."""
+        service = self.profile.service
+        return service.settle + service.master_settle + service.drop_retry_max + SERVICE_TURN
+
+    def _longest_write(self) -> float:
+        from ncpost.controls.linuxcnc.link import REPLY_TIMEOUT
+        from ncpost.controls.linuxcnc.offsets import longest_write
+        from ncpost.outputs.kinds import LinuxCNCOutput
+
+        output = self.profile.feature_named(DEMO_FEATURE).output
+        assert isinstance(output, LinuxCNCOutput)
+        return longest_write(output.idle_timeout, REPLY_TIMEOUT)
+
+    def _check_not_held(self, part: int) -> None:
+        """A drop for `part` that failed in a way only an operator can end: stop now, with
+        the service's reason, instead of waiting out the bound."""
+        decided = part - 1 - self.queue
+        try:
+            with open(self.folder / "state" / "serve.log", "rb") as log:
+                log.seek(self._log_read)
+                new = log.read()
+        except FileNotFoundError:
+            return
+        complete = new[:new.rfind(b"\n") + 1]  # a line being written is read next time
+        self._log_read += len(complete)
+        self._drop_failures += [line for line in complete.decode(errors="replace").splitlines()
+                                if '"drop_failed"' in line]
+        for line in self._drop_failures:
+            with contextlib.suppress(ValueError):
+                event = json.loads(line)
+                if event.get("part") == decided and event.get("kind") in HOLDING_DROP_FAILURES:
+                    raise RuntimeError(f"ncpost serve could not drop part {part}'s correction "
+                                       f"({event['kind']}): {event.get('detail')}")
 
     def _result(self, ground: list[float]) -> DemoResult:
         """The summary of the parts as they really are (as the replay counts), the chart of what

@@ -3,7 +3,8 @@
 
 The `linuxcnc` module is built only for the system Python, not for ncpost's venv, so ncpost
 starts this script and talks JSON lines over its stdin/stdout: one request object per line,
-one answer per line, `{"ok": true, ...}` or `{"ok": false, "error": "...", "kind": "..."}`.
+one answer per line, `{"ok": true, ...}` or `{"ok": false, "error": "...", "kind": "..."}`;
+a long request (a program run) sends `{"progress": true}` lines before its answer.
 Standard library and `linuxcnc` only: it must not import ncpost.
 
 Each request makes fresh stat/command channels: after LinuxCNC is stopped an old channel keeps
@@ -32,6 +33,7 @@ class Refused(Exception):
 
 
 EXPECTED_INI = os.environ.get("NCPOST_LINUXCNC_INI")
+SETTLED = 1e-9  # mm: feedback this close to the command is at rest (resolutions are >= 1e-4)
 
 
 def use_nml_file_of(ini_path):
@@ -124,32 +126,73 @@ def start_program(status, command, path, timeout):
         time.sleep(0.002)
 
 
-def sample_x_at_rest(status, line, timeout):
-    """Run to the end; the X axis position where motion stood still at `line` (the block
-    before a dwell; the last sample, settled), as a string; None if it never stood there."""
+def progress_mark(status):
+    """What changes while a program makes progress (a move, a dwell counting down, the next
+    block); equal marks for `stall` s mean LinuxCNC is stuck, however slowly it runs."""
+    return (status.exec_state, status.interp_state, status.motion_line, status.current_line,
+            status.queue, tuple(status.actual_position), round(status.delay_left, 3))
+
+
+def at_rest_in_dwell(status, line):
+    """The task dwells after the block of `line`, and X's feedback has reached the commanded
+    end of that block.
+
+    Only the task's own fields name the dwell: `exec_state` and `current_line` (during a G4
+    the line of the block before it). Not `motion_line`, `queue` or `current_vel`, which come
+    from the servo thread: starved of CPU it catches up in bursts, and they then lag or jump
+    (one run showed `motion_line` at the block before the finishing pass while X stood at its
+    end; the old sampling read X after the back-off once, 0.5 mm off). The feedback trails
+    the command by a few servo cycles: a reading before they agree is not at rest (they then
+    agree to the last bits of a double; the joint-to-axis arithmetic leaves those)."""
+    return (status.exec_state == linuxcnc.EXEC_WAITING_FOR_DELAY
+            and status.current_line == line
+            and abs(status.actual_position[0] - status.position[0]) < SETTLED)
+
+
+def sample_x_in_dwell(status, line, stall, beat):
+    """Run the program to its end; the X axis position while LinuxCNC's task dwelt (G4) after
+    the move of `line` (the spark-out after the finishing pass), as a string; None if it never
+    dwelt there.
+
+    No timing is involved: the task starts a dwell only once motion is done (the queue empty,
+    in position) and sends the next move only after the dwell, so every status that shows the
+    task dwelling shows X at rest at the end of `line`'s move, however late the task, the
+    servo thread or this process run. Each of them is read; they must all agree. The run is
+    stopped as stuck only after `stall` s without any change in the status; `beat()` tells the
+    caller at least once a second that the program is still making progress."""
     errors = linuxcnc.error_channel()
-    sampled = None
-    deadline = time.monotonic() + timeout
+    seen = set()
+    mark, moved_at = None, time.monotonic()
+    beat_at = moved_at
     while True:
         status.poll()
         error = errors.poll()
         if error:
             raise Refused(f"LinuxCNC: {error[1]}")
-        if status.motion_line == line and status.current_vel == 0 and status.queue == 0:
-            sampled = repr(status.actual_position[0])  # the last one: settled in the dwell
+        if at_rest_in_dwell(status, line):
+            seen.add(repr(status.actual_position[0]))
         if status.interp_state == linuxcnc.INTERP_IDLE:
-            return sampled
-        if time.monotonic() > deadline:
+            break
+        now = time.monotonic()
+        if progress_mark(status) != mark:
+            mark, moved_at = progress_mark(status), now
+        elif now - moved_at > stall:
             raise Refused(
-                f"the program still runs after {timeout} s (interp {status.interp_state}, "
+                f"the program made no progress for {stall} s (interp {status.interp_state}, "
                 f"exec {status.exec_state}, task {status.task_state}, paused {status.paused}, "
                 f"line {status.current_line}, motion line {status.motion_line}, "
-                f"queue {status.queue}, velocity {status.current_vel}, "
-                f"spindle at speed {status.spindle[0]['speed']})")
+                f"queue {status.queue}, velocity {status.current_vel})")
+        if now - beat_at >= 1.0:
+            beat()
+            beat_at = now
         time.sleep(0.001)
+    if len(seen) > 1:
+        raise Refused(f"X was not at rest while LinuxCNC dwelt after line {line}: "
+                      f"{sorted(seen)}")
+    return next(iter(seen), None)
 
 
-def handle(request):
+def handle(request, beat):
     status, command = channels()
     op = request["op"]
     timeout = float(request.get("timeout", 10.0))
@@ -165,7 +208,8 @@ def handle(request):
         start_program(status, command, request["path"], timeout)
     elif op == "run_and_sample":
         start_program(status, command, request["path"], timeout)
-        sampled = sample_x_at_rest(status, int(request["line"]), float(request["run_timeout"]))
+        sampled = sample_x_in_dwell(status, int(request["line"]), float(request["stall"]),
+                                    beat)
         return {**snapshot(status), "sampled_x": sampled}
     else:
         raise ValueError(f"unknown op {op!r}")
@@ -187,9 +231,12 @@ def main():
     answers = own_stdout()
     if EXPECTED_INI:
         use_nml_file_of(EXPECTED_INI)
+    def beat():  # still at work on the request: the caller's wait starts again
+        reply(answers, {"progress": True})
+
     for line in sys.stdin:
         try:
-            answer = {"ok": True, **handle(json.loads(line))}
+            answer = {"ok": True, **handle(json.loads(line), beat)}
         except ConnectionError as error:
             answer = {"ok": False, "kind": "unavailable", "error": str(error)}
             reply(answers, answer)

@@ -1,8 +1,9 @@
 """LinuxCNC in the demo's loop: the X shift of a program as LinuxCNC really executes it.
 
 LinuxCNC runs the program (the job folder's, or the master for the first parts) to its end;
-the part's size follows from where the X axis stood on the finishing pass: at the block before
-the spark-out dwell (`G4`), where the axis rests, minus the same position for the master.
+the part's size follows from where the X axis stood on the finishing pass: read while LinuxCNC
+dwells in the spark-out (`G4`) after it, X at rest there by LinuxCNC's own sequencing, minus
+the same position for the master.
 """
 
 from __future__ import annotations
@@ -14,7 +15,12 @@ from pathlib import Path
 
 from ncpost.controls.linuxcnc.link import LinuxCNCLink
 
+# LinuxCNC's task must take each command (mode, open, run) within this: a task that does not
+# answer a command for a minute is stuck, not slow (the program's own run has no such bound)
 COMMAND_TIMEOUT = 60.0
+# the program run fails only when LinuxCNC's status has not changed at all for this long
+# (no move, no dwell counting down, no next block): however slowly a starved sim runs
+STALL = 60.0
 DWELL = re.compile(r"^\s*(?:N\d+\s*)?G0*4(?!\d)", re.IGNORECASE)
 
 
@@ -42,12 +48,12 @@ class LinuxCNCGrinding:
 
     def _finish_x(self, path: Path, text: str) -> Decimal:
         started = time.monotonic()
-        # 60 s for LinuxCNC to take the program (mode switch, open, run): on a loaded machine
-        # the sim's task took longer than the link's default 10 s before the first part
-        x, _ = self.link.run_and_sample(path, finish_pass_line(text), timeout=COMMAND_TIMEOUT)
+        x, _ = self.link.run_and_sample(path, finish_pass_line(text), stall=STALL,
+                                        timeout=COMMAND_TIMEOUT)
         self.seconds.append(time.monotonic() - started)
         if x is None:
-            raise RuntimeError(f"LinuxCNC never rested at the finishing pass of {path}")
+            raise RuntimeError(f"LinuxCNC never showed X at rest in the spark-out dwell of "
+                               f"{path}")
         return x.quantize(self.resolution)
 
     def shift_of(self, text: str) -> Decimal:

@@ -18,6 +18,7 @@ from pathlib import Path
 
 SYSTEM_PYTHON = "/usr/bin/python3"  # the only Python that has LinuxCNC's `linuxcnc` module
 BRIDGE = Path(__file__).with_name("bridge.py")
+REPLY_TIMEOUT = 30.0  # s for the bridge to answer, beyond a request's own bounded waits
 
 
 class ControlUnavailable(RuntimeError):
@@ -82,7 +83,7 @@ def running_linuxcnc_home(proc: Path = Path("/proc")) -> str | None:
 class LinuxCNCLink:
     """Talks to the LinuxCNC whose INI is `ini` (for its NML file), or to the default one."""
 
-    def __init__(self, ini: Path | None = None, *, reply_timeout: float = 30.0):
+    def __init__(self, ini: Path | None = None, *, reply_timeout: float = REPLY_TIMEOUT):
         self.ini = Path(ini) if ini else None
         self.reply_timeout = reply_timeout
         self._bridge: subprocess.Popen | None = None
@@ -103,18 +104,22 @@ class LinuxCNCLink:
         )
 
     def request(self, op: str, timeout: float | None = None, **fields) -> dict:
-        # a request's own bounded waits (timeout, run_timeout) plus the bridge's reply time
-        """One request; the bridge's answer as a dict (ok) or an exception (not ok)."""
+        """One request; the bridge's answer as a dict (ok) or an exception (not ok).
+
+        The wait for it is the request's own bounded waits (`timeout`, `stall`) plus the
+        bridge's reply time, counted again from each progress line of a long request."""
         if self._bridge is None or self._bridge.poll() is not None:
             self._bridge = self._start_bridge()
         message = {"op": op, **fields}
         if timeout is not None:
             message["timeout"] = timeout
-        wait = self.reply_timeout + (timeout or 0) + fields.get("run_timeout", 0)
+        wait = self.reply_timeout + (timeout or 0) + fields.get("stall", 0)
         try:
             self._bridge.stdin.write(json.dumps(message) + "\n")
             self._bridge.stdin.flush()
             line = self._read_line(wait)
+            while line.startswith('{"progress"'):
+                line = self._read_line(wait)
         except (OSError, TimeoutError) as error:
             self.close()
             raise ControlUnavailable(f"LinuxCNC bridge failed: {error}") from error
@@ -156,12 +161,14 @@ class LinuxCNCLink:
         return ControlStatus.from_answer(
             self.request("run", path=str(Path(path).resolve()), timeout=timeout))
 
-    def run_and_sample(self, path: Path, line: int, run_timeout: float = 300.0,
+    def run_and_sample(self, path: Path, line: int, stall: float = 60.0,
                        timeout: float = 10.0) -> tuple[Decimal | None, ControlStatus]:
-        """Run a program to its end; the X position where motion stood still at `line` (the
-        1-based line of a block followed by a dwell), and the status at the end."""
+        """Run a program to its end; the X position while LinuxCNC dwelt after the move of
+        `line` (the 1-based line of a block followed by a dwell: at rest there, by LinuxCNC's
+        own sequencing), and the status at the end. As long as the program makes progress,
+        however slowly; ControlRefused after `stall` s without any."""
         answer = self.request("run_and_sample", path=str(Path(path).resolve()), line=line,
-                              run_timeout=run_timeout, timeout=timeout)
+                              stall=stall, timeout=timeout)
         sampled = answer["sampled_x"]
         return (None if sampled is None else Decimal(sampled)), ControlStatus.from_answer(answer)
 

@@ -111,6 +111,22 @@ def tool_x_in_file(path: Path, tool: int) -> Decimal | None:
     return None
 
 
+# the writer's own bounded waits (s): a status without the tool read again, reads until
+# three agree with the file, the .tbl file rewritten in place, the MDI of the write itself
+READ_AGAIN = 3.0
+SETTLE_READS = 10.0
+FILE_REWRITE = 5.0
+MDI_TIMEOUT = 10.0
+
+
+def longest_write(idle_timeout: float, reply_timeout: float) -> float:
+    """How long one `ToolOffsetWriter.write` may take at most: the sum of its bounded waits
+    (the idle wait, the MDI, the read-backs) and the bridge's reply time around each. A caller
+    waiting for a write to be done waits this long, never less."""
+    return (idle_timeout + MDI_TIMEOUT + READ_AGAIN + FILE_REWRITE + SETTLE_READS
+            + 3 * reply_timeout)
+
+
 class ToolOffsetWriter:
     """Writes base + offset of a tool's X into LinuxCNC through `link`, state in `state_path`."""
 
@@ -123,6 +139,10 @@ class ToolOffsetWriter:
         self.idle_timeout = idle_timeout
         self._after_control_write = after_control_write  # the crash tests kill here
 
+    @property
+    def longest_write(self) -> float:
+        return longest_write(self.idle_timeout, self.link.reply_timeout)
+
     def _at_resolution(self, value: Decimal) -> Decimal:
         return Decimal(value).quantize(self.resolution)
 
@@ -134,7 +154,8 @@ class ToolOffsetWriter:
         except ControlRefused as error:
             raise ToolOffsetError(OffsetFault.BUSY, str(error)) from error
 
-    def _table_x(self, status: ControlStatus, tool: int, timeout: float = 3.0) -> Decimal:
+    def _table_x(self, status: ControlStatus, tool: int,
+                 timeout: float = READ_AGAIN) -> Decimal:
         """The tool's X in `status`; a status without the tool is read again (bounded).
 
         Seen under load, in a stat channel attached just after a G10 L1: an empty tool table
@@ -169,7 +190,8 @@ class ToolOffsetWriter:
                 f"(ncpost adopts it as base {current - entry.offset} + offset {entry.offset})")
         return entry
 
-    def _settled_table_x(self, tool: int, reads: int = 3, timeout: float = 10.0) -> Decimal:
+    def _settled_table_x(self, tool: int, reads: int = 3,
+                         timeout: float = SETTLE_READS) -> Decimal:
         """The table value as `reads` consecutive stat reads and the .tbl file agree on it.
 
         Seen under load: a stat read showing 0 for a tool whose table and file held ncpost's
@@ -218,7 +240,7 @@ class ToolOffsetWriter:
             tools[tool] = replace(entry, pending=target)
             save_state(self.state_path, tools)  # before the write: a crash leaves it "ours"
             try:
-                status = self.link.set_tool_x(tool, target)
+                status = self.link.set_tool_x(tool, target, timeout=MDI_TIMEOUT)
             except ControlUnavailable as error:
                 raise ToolOffsetError(OffsetFault.UNAVAILABLE, str(error)) from error
             except ControlRefused as error:
@@ -231,7 +253,7 @@ class ToolOffsetWriter:
             return self._commit(tools, tool, entry, offset, target, part, wrote=True)
 
     def _file_x(self, path: Path | None, tool: int, target: Decimal,
-                timeout: float = 5.0) -> Decimal | None:
+                timeout: float = FILE_REWRITE) -> Decimal | None:
         """The .tbl file's value; LinuxCNC rewrites the file in place, so a read may briefly
         see an old or a partial file: re-read (bounded) until it shows the target."""
         if path is None:
