@@ -151,11 +151,17 @@ class Dropper:
         self.retry = Retry(svc.drop_retry_min, svc.drop_retry_max)
         self._retry_at: float | None = None  # on `clock`: when to try the job folder again
         self._backoff = self.retry.first
+        # the features whose decisions this program carries (None: every one); the others
+        # have outputs of their own (ncpost.outputs.sinks)
+        self.features: tuple[str, ...] | None = None
+
+    def carries(self, feature: str) -> bool:
+        return self.features is None or feature in self.features
 
     # --- the sink ------------------------------------------------------------------------------
     def handle(self, events: Sequence[Event], store: Store) -> None:
-        if any(isinstance(e, DecisionMade) for e in events):
-            latest = store.latest_decision()
+        if any(isinstance(e, DecisionMade) and self.carries(e.feature) for e in events):
+            latest = store.latest_decision(features=self.features)
             if latest is not None and latest.drop_status == DropStatus.PENDING:
                 self.drop(latest)
 
@@ -167,7 +173,7 @@ class Dropper:
         if not force and (self._retry_at is None or self.clock() < self._retry_at):
             return
         self._retry_at = None
-        latest = self.store.latest_decision(final=True)
+        latest = self.store.latest_decision(final=True, features=self.features)
         if latest is not None and latest.drop_status in (DropStatus.PENDING,
                                                          DropStatus.REFUSED):
             self.drop(latest)
@@ -208,7 +214,7 @@ class Dropper:
             for row in (rows or {}).values():  # the program carries every feature's offset
                 if row is not None and row.id != decision.id:
                     self.store.set_in_force(row.id, row.compensation_next)
-            self.store.supersede_pending(decision.id)
+            self.store.supersede_pending(decision.id, features=self.features)
             return [*self._clear(*MASTER_ALARMS, AlarmKind.JOBS_UNWRITABLE),
                     ProgramDropped(decision.part, name, sha, str(decision.offset_next), ms)]
 
@@ -226,7 +232,7 @@ class Dropper:
             if kind == AlarmKind.MASTER_REFUSED:
                 events += self._clear(AlarmKind.MASTER_CHANGING)  # settled, but refused
             self.store.set_drop(decision.id, status)
-            self.store.supersede_pending(decision.id)
+            self.store.supersede_pending(decision.id, features=self.features)
             events += self._raise(kind, why, decision.part)
             shown_wait = round(wait, 3) if retry_in is not None else wait
             return [*events, DropFailed(decision.part, kind, why, shown_wait)]
@@ -264,7 +270,7 @@ class Dropper:
         base = baseline(self.store)
         if base is None or base.source != "reset" or base.program_sha256 is not None:
             return
-        dropped = self.store.latest_dropped()
+        dropped = self.store.latest_dropped(features=self.features)
         if dropped is not None and not base.covers(dropped.id):
             return  # a decision after the reset dropped its own program
         queue = self.profile.process.queue

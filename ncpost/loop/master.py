@@ -129,6 +129,13 @@ def program_features(profile: Profile) -> tuple[str, ...]:
     return tuple(f.name for f in profile.features if f.output.kind == OutputKind.PROGRAM)
 
 
+def program_carries(profile: Profile) -> tuple[str, ...] | None:
+    """The features whose decisions the job-folder program carries: None (every one) unless
+    some feature has an output of its own (a tool offset, an offset program)."""
+    carried = program_features(profile)
+    return None if len(carried) == len(profile.features) else carried
+
+
 def _identity(st: os.stat_result) -> tuple[int, ...]:
     return (st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns, st.st_ctime_ns)
 

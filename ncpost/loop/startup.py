@@ -9,21 +9,33 @@ from ncpost.gcode import program_filename
 from ncpost.laws import make_law
 from ncpost.loop.alarms import AlarmKind
 from ncpost.loop.config import ServiceConfig
+from ncpost.loop.master import program_carries
 from ncpost.loop.statecheck import JobProgram, disagreement, job_program
 from ncpost.loop.store import NewAlarm, Store
+from ncpost.profile import Profile
 
 
 def remove_temporaries(config: ServiceConfig, folders: Iterable[Path],
                        log: Callable[..., None]) -> None:
     """Temp files our atomic writes leave when killed mid-write (never a finished file):
-    in the job folder, the alarm files' folder and `folders` (the archive's)."""
-    program = program_filename(config.profile)
-    patterns = [(config.jobs, f".{program}.*.tmp"), (config.state / "alarms", ".alarm-*.tmp"),
+    in the job folder (the program's, each offset program's), the alarm files' folder and
+    `folders` (the archive's)."""
+    jobs = [program_filename(config.profile), *own_job_files(config.profile)]
+    patterns = [*((config.jobs, f".{name}.*.tmp") for name in jobs),
+                (config.state / "alarms", ".alarm-*.tmp"),
                 *((folder, ".*.tmp") for folder in folders)]
     for folder, pattern in patterns:
         for path in folder.glob(pattern):
             log("temporary_removed", path=str(path))
             path.unlink(missing_ok=True)
+
+
+def own_job_files(profile: Profile) -> list[str]:
+    """The job-folder files the features' own outputs write (offset programs)."""
+    from ncpost.outputs.kinds import OffsetProgramOutput
+
+    return [f.output.file for f in profile.features
+            if isinstance(f.output, OffsetProgramOutput)]
 
 
 def unexplained_program(config: ServiceConfig, store: Store, fresh: str | None
@@ -34,7 +46,8 @@ def unexplained_program(config: ServiceConfig, store: Store, fresh: str | None
     program = job_program(path)
     if program is None:
         return None
-    why = disagreement(store, program, config.profile.process.queue)
+    why = disagreement(store, program, config.profile.process.queue,
+                       program_carries(config.profile))
     if why is None:
         return None
     state = config.state

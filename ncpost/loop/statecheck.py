@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import hashlib
 import re
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from decimal import Decimal
 from pathlib import Path
@@ -103,17 +104,20 @@ def baseline(store: Store) -> Baseline | None:
     return Baseline(**found) if found else None
 
 
-def disagreement(store: Store, program: JobProgram, queue: int) -> str | None:
+def disagreement(store: Store, program: JobProgram, queue: int,
+                 features: Sequence[str] | None = None) -> str | None:
     """Why the state does not explain `program`, or None when it does.
 
     Explained by the newest dropped decision, by any final decision after it (a crash between
     the drop and its commit), or by the baseline; by the program's sha256 or by its header's
-    PART and COM."""
+    PART and COM. `features`: those the program carries (None: every one), when others have
+    outputs of their own."""
     base = baseline(store)
     if base is not None and base.program_sha256 == program.sha256:
         return None
-    dropped = store.latest_dropped()
-    candidates = store.final_decisions_from(dropped.id if dropped else 0)
+    dropped = store.latest_dropped(features=features)
+    candidates = [d for d in store.final_decisions_from(dropped.id if dropped else 0)
+                  if features is None or d.feature in features]
     for d in candidates:
         if d.program_sha256 == program.sha256:
             return None

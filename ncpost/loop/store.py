@@ -12,7 +12,7 @@ import contextlib
 import json
 import re
 import sqlite3
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from decimal import Decimal
@@ -281,6 +281,14 @@ def _of(feature: str | None, column: str = "feature") -> tuple[str, tuple[str, .
     return ("", ()) if feature is None else (f" AND {column} = ?", (feature,))
 
 
+def _of_any(features: Sequence[str] | None) -> tuple[str, tuple[str, ...]]:
+    """An SQL condition (starting with AND) for rows of one of `features`; None: of every
+    feature."""
+    if features is None:
+        return "", ()
+    return f" AND feature IN ({', '.join('?' * len(features))})", tuple(features)
+
+
 def _decision(row: tuple[Any, ...]) -> DecisionRow:
     values = dict(zip(_DECISION_COLS.replace(" ", "").split(","), row, strict=True))
     values["offset_next"] = Decimal(values["offset_next"])
@@ -441,10 +449,11 @@ class Store:
         )
         return int(cur.lastrowid)
 
-    def latest_decision(self, *, final: bool = False,
-                        feature: str | None = None) -> DecisionRow | None:
-        """The newest decision (`final`: final decision), of `feature` (None: of any)."""
-        where, args = _of(feature)
+    def latest_decision(self, *, final: bool = False, feature: str | None = None,
+                        features: Sequence[str] | None = None) -> DecisionRow | None:
+        """The newest decision (`final`: final decision), of `feature` or of one of
+        `features` (None: of any)."""
+        where, args = _of(feature) if features is None else _of_any(features)
         final_only = " AND seq IS NOT NULL" if final else ""
         row = self.db.execute(f"SELECT {_DECISION_COLS} FROM decisions WHERE 1{final_only}"
                               f"{where} ORDER BY id DESC LIMIT 1", args).fetchone()
@@ -459,10 +468,13 @@ class Store:
                                (decision_id, *args)).fetchall()
         return [_decision(r) for r in rows]
 
-    def latest_dropped(self) -> DecisionRow | None:
-        """The newest decision whose program went into the job folder."""
-        row = self.db.execute(f"SELECT {_DECISION_COLS} FROM decisions WHERE drop_status=? "
-                              "ORDER BY id DESC LIMIT 1", (DropStatus.DROPPED,)).fetchone()
+    def latest_dropped(self, *, features: Sequence[str] | None = None) -> DecisionRow | None:
+        """The newest decision whose program went into the job folder (of one of `features`:
+        those the program carries, when other features have outputs of their own)."""
+        where, args = _of_any(features)
+        row = self.db.execute(f"SELECT {_DECISION_COLS} FROM decisions WHERE drop_status=?"
+                              f"{where} ORDER BY id DESC LIMIT 1",
+                              (DropStatus.DROPPED, *args)).fetchone()
         return _decision(row) if row else None
 
     def latest_decision_id(self) -> int:
@@ -552,11 +564,14 @@ class Store:
         (with features, another feature's program carries it too)."""
         self.db.execute("UPDATE decisions SET in_force=? WHERE id=?", (in_force, decision_id))
 
-    def supersede_pending(self, before_id: int) -> None:
-        """Older programs never dropped are not dropped later: only the newest decision counts."""
-        self.db.execute("UPDATE decisions SET drop_status=? WHERE id<? AND drop_status IN (?, ?)",
-                        (DropStatus.SUPERSEDED, before_id, DropStatus.PENDING,
-                         DropStatus.REFUSED))
+    def supersede_pending(self, before_id: int, *,
+                          features: Sequence[str] | None = None) -> None:
+        """Older programs never dropped are not dropped later: only the newest decision counts
+        (of one of `features`, if given: an output of its own supersedes only its feature's)."""
+        where, args = _of_any(features)
+        self.db.execute("UPDATE decisions SET drop_status=? WHERE id<? AND drop_status IN (?, ?)"
+                        f"{where}", (DropStatus.SUPERSEDED, before_id, DropStatus.PENDING,
+                                     DropStatus.REFUSED, *args))
 
     def history(self) -> list[dict[str, Any]]:
         """docs/interface.md 3.7: one object per decision, oldest first."""

@@ -6,7 +6,6 @@ which the loop goes on by itself once LinuxCNC is back."""
 from __future__ import annotations
 
 import contextlib
-import json
 import os
 import signal
 import subprocess
@@ -15,9 +14,8 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from support.run import require_tool
+from support.outputs import output_profile
 from support.service import (
-    MASTER,
     Serve,
     history,
     record_text,
@@ -29,6 +27,7 @@ from support.service import (
 from ncpost.controls.linuxcnc.link import ControlUnavailable, LinuxCNCLink
 from ncpost.controls.linuxcnc.offsets import load_state, tool_x_in_file
 from ncpost.controls.linuxcnc.sim import HeadlessSim
+from ncpost.outputs.sinks import CONTROL_ALARMS
 
 pytestmark = pytest.mark.slow
 RESOLUTION = Decimal("0.0001")
@@ -50,51 +49,17 @@ main()
 """
 
 
-@pytest.fixture(scope="module")
-def sim(tmp_path_factory):
-    require_tool("linuxcnc")
-    with HeadlessSim(tmp_path_factory.mktemp("linuxcnc")) as running:
-        yield running
+def linuxcnc_output(ini: Path, tool: int = TOOL) -> dict:
+    return {"kind": "linuxcnc", "tool": tool, "ini": str(ini), "idle_timeout": 30}
 
 
 def write_profile(folder: Path, ini: Path) -> Path:
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "master.nc").write_text(MASTER)
-    for sub in ("inbox", "jobs", "state"):
-        (folder / sub).mkdir(exist_ok=True)
-    path = folder / "profile.toml"
-    path.write_text(f"""
-[process]
-desired = 9.435
-tolerance = 0.005
-[law]
-name = "smtilc"
-[nc]
-dialect = "fanuc"
-master = "master.nc"
-[service]
-inbox = "inbox"
-jobs = "jobs"
-state = "state"
-settle = 0.3
-master_settle = 0.0
-drop_retry_min = 0.1
-drop_retry_max = 0.4
-[[feature]]
-name = "flank"
-desired = 9.435
-[feature.output]
-kind = "linuxcnc"
-tool = {TOOL}
-ini = {json.dumps(str(ini))}
-idle_timeout = 30
-""")
-    return path
+    return output_profile(folder, {"flank": linuxcnc_output(ini)})
 
 
-def file_x(sim: HeadlessSim) -> Decimal:
-    """Tool TOOL's X offset in the .tbl file LinuxCNC rewrites after each G10 L1."""
-    return tool_x_in_file(sim.tool_table, TOOL).quantize(RESOLUTION)
+def file_x(sim: HeadlessSim, tool: int = TOOL) -> Decimal:
+    """The tool's X offset in the .tbl file LinuxCNC rewrites after each G10 L1."""
+    return tool_x_in_file(sim.tool_table, tool).quantize(RESOLUTION)
 
 
 def stat_x(sim: HeadlessSim, value: Decimal) -> Decimal | None:
@@ -119,18 +84,22 @@ def stat_x(sim: HeadlessSim, value: Decimal) -> Decimal | None:
     return seen[-1]
 
 
-def last_offset(root: Path) -> Decimal:
-    return Decimal(str(history(root / "state")[-1]["offset_next"])).quantize(RESOLUTION)
+def last_offset(root: Path, feature: str = "flank") -> Decimal:
+    decided = [h for h in history(root / "state") if h["feature"] == feature]
+    return Decimal(str(decided[-1]["offset_next"])).quantize(RESOLUTION)
 
 
-def offsets_written(serve: Serve) -> dict[int, dict]:
-    return {e["part"]: e for e in serve.events("tool_offset", all_runs=True)}
+def offsets_written(serve: Serve, feature: str = "flank") -> dict[int, dict]:
+    return {e["part"]: e for e in serve.events("tool_offset", all_runs=True)
+            if e["feature"] == feature}
 
 
-def feed(serve: Serve, root: Path, part: int, dimension: Decimal) -> dict:
-    write_record(root / "inbox", f"{part:06d}.json", record_text(part, dimension))
-    return wait_until(lambda: offsets_written(serve).get(part), timeout=60,
-                      what=f"the tool offset for part {part}")
+def feed(serve: Serve, root: Path, part: int, dimension: Decimal,
+         feature: str = "flank") -> dict:
+    write_record(root / "inbox", f"{part:06d}-{feature}.json",
+                 record_text(part, dimension, feature=feature))
+    return wait_until(lambda: offsets_written(serve, feature).get(part), timeout=60,
+                      what=f"{feature}'s tool offset for part {part}")
 
 
 def test_the_tool_table_follows_base_plus_offset_part_by_part(sim, tmp_path) -> None:
@@ -208,3 +177,59 @@ def test_linuxcnc_stopped_is_an_alarm_and_the_loop_resumes_when_it_is_back(sim, 
         offset = last_offset(tmp_path)
         assert file_x(sim) == base + offset
         feed(serve, tmp_path, 4, values[3])  # and the loop goes on
+
+
+def test_two_features_keep_two_tools_each_at_its_own_base_plus_offset(sim, tmp_path) -> None:
+    """od1 on tool 3, od2 on tool 4 of the same LinuxCNC: each tool follows its own feature."""
+    tools = {"od1": 3, "od2": 4}
+    profile = output_profile(tmp_path, {f: linuxcnc_output(sim.ini, t) for f, t in tools.items()})
+    bases = {f: file_x(sim, t) for f, t in tools.items()}
+    # od1 grinds big, od2 small: their offsets move in opposite directions
+    drift = {"od1": Decimal("0.0060"), "od2": Decimal("-0.0060")}
+    with Serve(profile) as serve:
+        for part in (1, 2, 3):
+            for feature, tool in tools.items():
+                written = feed(serve, tmp_path, part, Decimal("9.435") + drift[feature], feature)
+                offset = last_offset(tmp_path, feature)
+                assert (written["tool"], Decimal(written["value"])) == (
+                    tool, bases[feature] + offset)
+                assert file_x(sim, tool) == bases[feature] + offset
+        assert control_alarms(serve) == []
+    offsets = {f: last_offset(tmp_path, f) for f in tools}
+    assert offsets["od1"] < 0 < offsets["od2"]
+    for feature, tool in tools.items():
+        assert file_x(sim, tool) == bases[feature] + offsets[feature]
+        state = load_state(tmp_path / "state" / f"linuxcnc-{feature}.json")
+        assert list(state) == [tool] and state[tool].part == 4
+
+
+def test_an_edit_resumed_while_serve_was_down_needs_one_resume(sim, tmp_path) -> None:
+    profile = write_profile(tmp_path, sim.ini)
+    values = uncompensated(3, seed=4)
+    with Serve(profile) as serve:
+        base = Decimal(feed(serve, tmp_path, 1, values[0])["base"])
+        with LinuxCNCLink(ini=sim.ini) as operator:  # the operator's own G10, by MDI
+            operator.wait_idle(60)
+            operator.mdi(f"G10 L1 P{TOOL} X{base + Decimal('0.0500')}")
+        write_record(tmp_path / "inbox", "000002.json", record_text(2, values[1]))
+        held = wait_until(lambda: serve.events("alarm"), timeout=60, what="the hold")
+        assert [a["kind"] for a in held] == ["tool_table_edited"]
+    resumed = subprocess.run([sys.executable, "-m", "ncpost", "resume", "--state",
+                              str(tmp_path / "state")], capture_output=True, text=True)
+    assert resumed.returncode == 0, resumed.stderr
+    with Serve(profile) as serve:  # one resume, given while serve was down, is enough
+        wait_until(lambda: serve.events("tool_offset_adopted"), timeout=60, what="adoption")
+        feed(serve, tmp_path, 3, values[2])
+        assert control_alarms(serve) == []
+    assert file_x(sim) == base + Decimal("0.0500") - offsets_before(tmp_path, 1) + last_offset(
+        tmp_path)
+
+
+def control_alarms(serve: Serve) -> list[dict]:
+    return [a for a in serve.events("alarm") if a["kind"] in CONTROL_ALARMS]
+
+
+def offsets_before(root: Path, part: int) -> Decimal:
+    """The offset in force after `part` was decided."""
+    row = next(h for h in history(root / "state") if h["part"] == part)
+    return Decimal(str(row["offset_next"])).quantize(RESOLUTION)

@@ -71,11 +71,13 @@ def write_profile(folder: Path, *, service: dict[str, Any] | None = None,
     return path
 
 
-def record_text(part: int, dimension: Decimal | str, *, measured_at: str | None = None) -> str:
+def record_text(part: int, dimension: Decimal | str, *, measured_at: str | None = None,
+                feature: str | None = None) -> str:
     dim = Decimal(dimension)
     stamp = measured_at or f"2026-12-14T10:{part // 60 % 60:02d}:{part % 60:02d}.000Z"
     return json.dumps({"part": part, "dimension": float(dim), "unit": "mm", "gauge": "MT60K-1",
-                       "measured_at": stamp, "raw": f"+{str(dim):>10}  =A"})
+                       "measured_at": stamp, "raw": f"+{str(dim):>10}  =A",
+                       **({"feature": feature} if feature else {})})
 
 
 def rejected_text(part: int, *, measured_at: str, raw: str = "+      9.4362 ? A",
@@ -273,9 +275,10 @@ def ncpost(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess[s
 
 
 def history(state: Path) -> list[dict]:
-    done = ncpost("history", "--state", str(state), "--json")
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout)
+    """What `ncpost history --state STATE --json` prints, read in this process (a Python
+    start-up per call was most of a LinuxCNC serve test's time)."""
+    with Store(state, create=False, check=True) as store:
+        return json.loads(json.dumps(store.history()))
 
 
 def program_header(path: Path) -> tuple[int, Decimal, Decimal, str] | None:
