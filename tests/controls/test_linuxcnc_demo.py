@@ -19,7 +19,7 @@ PARTS = 4
 
 @pytest.mark.slow
 @pytest.mark.parametrize("output", ["program", "tool-offset"])
-def test_linuxcnc_demo_equals_the_replay_part_for_part(tmp_path, output):
+def test_linuxcnc_demo_equals_the_replay_part_for_part(tmp_path, output, no_linuxcnc):
     require_tool("linuxcnc")
     proc = run_ncpost("demo", "--control", "linuxcnc", "--output", output, "--parts", PARTS,
                       "--noise", "0.001", "--seed", "7", "--chart", tmp_path / "chart.png",

@@ -27,13 +27,6 @@ RESOLUTION = Decimal("0.0001")
 TOOL = 3
 
 
-@pytest.fixture(scope="module")
-def sim(tmp_path_factory):
-    require_tool("linuxcnc")
-    with HeadlessSim(tmp_path_factory.mktemp("linuxcnc")) as running:
-        yield running
-
-
 @pytest.fixture
 def link(sim):
     with LinuxCNCLink(ini=sim.ini) as connected:

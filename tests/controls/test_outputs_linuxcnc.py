@@ -8,12 +8,11 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from support.run import ROOT, require_tool
+from support.run import ROOT
 
 from ncpost.controls.linuxcnc.grinding import finish_pass_line
 from ncpost.controls.linuxcnc.link import LinuxCNCLink
 from ncpost.controls.linuxcnc.offsets import ToolOffsetError
-from ncpost.controls.linuxcnc.sim import HeadlessSim
 from ncpost.gcode import header_comment
 from ncpost.outputs import LinuxCNCOutput, load_output
 from ncpost.outputs.linuxcnc import HOLDING_FAULTS, ToolOffsetOutput, state_file
@@ -42,13 +41,6 @@ def test_the_offset_program_drop_is_atomic_and_the_same_bytes_each_time(tmp_path
     assert first.sha256 == hashlib.sha256(data).hexdigest()
     assert drop.apply(Decimal("-0.0061"), header) == first
     assert sorted(p.name for p in tmp_path.iterdir()) == ["O9001.nc"]  # no temp file left
-
-
-@pytest.fixture(scope="module")
-def sim(tmp_path_factory):
-    require_tool("linuxcnc")
-    with HeadlessSim(tmp_path_factory.mktemp("linuxcnc")) as running:
-        yield running
 
 
 @pytest.mark.slow
