@@ -498,6 +498,48 @@ def _error_key(loc: tuple[Any, ...], data: dict[str, Any]) -> str:
     return ".".join(parts)
 
 
+_MISSING = object()
+_SECRET_KEYS = ("password",)  # never quoted back
+
+
+def _value_at(data: Any, key: str) -> Any:
+    """The value a dotted key (as `_error_key` names it) has in the file's data; _MISSING."""
+    value = data
+    for part in re.findall(r"feature\[\d+\]|[^.]+", key):
+        if isinstance(value, dict) and part in value:
+            value = value[part]
+        elif isinstance(value, list) and part.isdigit() and int(part) < len(value):
+            value = value[int(part)]
+        elif isinstance(value, list):  # a [[feature]] table by its name
+            found = [t for t in value if isinstance(t, dict) and t.get("name") == part]
+            if not found:
+                return _MISSING
+            value = found[0]
+        elif part.startswith("feature[") and isinstance(data.get("feature"), list):
+            index = int(part[8:-1]) - 1
+            tables = data["feature"]
+            value = tables[index] if index < len(tables) else _MISSING
+        else:
+            return _MISSING
+    return value
+
+
+def _got(problem: str, key: str, data: dict[str, Any], given: Any) -> str:
+    """` (got VALUE)`: every profile error quotes the bad value, unless the message already
+    does or it is (or holds) a secret."""
+    value = _value_at(data, key)
+    if value is _MISSING:
+        value = given
+    secret = key.rsplit(".", 1)[-1] in _SECRET_KEYS or (
+        isinstance(value, dict) and any(k in _SECRET_KEYS for k in value))
+    if secret or value is _MISSING or value is None:
+        return ""
+    shown = repr(value) if not isinstance(value, tuple) else repr(list(value))
+    # a quoted text is found as it is; a bare number might be any number in the message
+    quoted = shown in problem if isinstance(value, str) else problem.startswith(f"{shown} ")
+    return "" if quoted else f" (got {shown})"
+
+
 def profile_from_dict(data: dict[str, Any], source: str | Path = "<profile>") -> Profile:
     try:
         profile = Profile.model_validate(data)
@@ -513,9 +555,10 @@ def profile_from_dict(data: dict[str, Any], source: str | Path = "<profile>") ->
                              problem, re.S)
             if not first["loc"] and named:
                 key, problem = named.groups()
-            if first["loc"][:1] in (("law",), ("feature",)) and "input" in first \
-                    and kind != "missing":
-                problem += f" (got {first['input']!r})"
+            if kind != "missing":
+                # the value in the file; pydantic's input only for a key it located itself
+                given = first.get("input", _MISSING) if first["loc"] else _MISSING
+                problem += _got(problem, key, data, given)
         raise BadInput(problem, source=source, key=key) from None
     _check_law(profile.law, source, "law")
     for table in profile.feature:
