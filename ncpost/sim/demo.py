@@ -291,9 +291,8 @@ class Demo:
         from ncpost.controls.linuxcnc.link import LinuxCNCLink
         from ncpost.controls.linuxcnc.sim import HeadlessSim, SimError
 
-        if threading.current_thread() is threading.main_thread():
-            # a terminated demo must still stop its LinuxCNC (it runs in its own session)
-            signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
+        # a terminated demo still stops its LinuxCNC (it runs in its own session): `ncpost
+        # demo` makes SIGTERM unwind like Ctrl-C, through the `closing(sim)` below
         sim = HeadlessSim(self.folder / "linuxcnc")
         try:
             sim.start()

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from support.run import ROOT, run_ncpost
+from support.run import ROOT, processes_naming, run_ncpost
 
 from ncpost.cli import checked_offset, command_tree, offset_limit, package_version, run
 from ncpost.errors import BadInput
@@ -348,15 +348,3 @@ def test_a_demo_that_stops_halfway_leaves_no_folder_and_no_service(how: str,
         assert demo.returncode == 1 and "ncpost serve stopped (exit -9)" in err
     assert not folder.exists() and not (tmp_path / "chart.png").exists()
     assert processes_naming(folder) == []  # no `ncpost serve` of that demo still running
-
-
-def processes_naming(folder: Path) -> list[int]:
-    """Live processes whose command line names `folder` (the demo's `serve --profile ...`)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        try:
-            if entry.name.isdigit() and str(folder).encode() in (entry / "cmdline").read_bytes():
-                found.append(int(entry.name))
-        except OSError:
-            pass  # gone meanwhile
-    return found

@@ -2,12 +2,17 @@
 
 import csv
 import json
+import os
 import shutil
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
 from support.demo import assert_same_parts
-from support.run import ROOT, require_tool, run_ncpost
+from support.run import ROOT, processes_naming, require_tool, run_ncpost
 
 from ncpost.controls.linuxcnc.grinding import finish_pass_line
 from ncpost.sim.demo import scenario_path
@@ -77,3 +82,31 @@ def test_a_bad_output_choice_is_exit_2_before_anything_starts(tmp_path, args, sa
     assert said in proc.stderr and "--output" in proc.stderr
     assert len(proc.stderr.strip().splitlines()) == 1
     assert not (tmp_path / "chart.png").exists()
+
+
+@pytest.mark.slow
+def test_a_linuxcnc_demo_terminated_halfway_stops_its_linuxcnc_and_leaves_nothing(
+        tmp_path, no_linuxcnc):
+    """SIGTERM unwinds the demo like Ctrl-C (the command's own handler): the service, the
+    headless LinuxCNC (in its own session) and the folders all go."""
+    require_tool("linuxcnc")
+    env = {**os.environ, "TMPDIR": str(tmp_path)}
+    demo = subprocess.Popen([sys.executable, "-m", "ncpost", "demo", "--control", "linuxcnc",
+                             "--parts", "40", "--chart", str(tmp_path / "chart.png")],
+                            cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not list(tmp_path.glob("ncpost-demo-*/jobs/*.ngc")):  # LinuxCNC runs parts
+            assert time.monotonic() < deadline and demo.poll() is None
+            time.sleep(0.1)
+        [folder] = tmp_path.glob("ncpost-demo-*")
+        assert len(processes_naming(folder)) >= 2  # the service and LinuxCNC's own
+        demo.send_signal(signal.SIGTERM)
+        demo.communicate(timeout=120)
+    finally:
+        if demo.poll() is None:
+            demo.kill()
+    assert demo.returncode == 143
+    assert not folder.exists() and not (tmp_path / "chart.png").exists()
+    assert processes_naming(folder) == []

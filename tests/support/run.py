@@ -28,3 +28,15 @@ def require_tool(name: str) -> str:
             pytest.fail(f"{name} is required in CI but not installed")
         pytest.skip(f"{name} not installed (run tools/setup as root)")
     return path
+
+
+def processes_naming(folder: Path) -> list[int]:
+    """Live processes whose command line names `folder` (the demo's `serve --profile ...`)."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        try:
+            if entry.name.isdigit() and str(folder).encode() in (entry / "cmdline").read_bytes():
+                found.append(int(entry.name))
+        except OSError:
+            pass  # gone meanwhile
+    return found
