@@ -152,9 +152,11 @@ class StoreFeed:
 
     def statuses(self) -> list[Status]:
         with self._snapshot():
-            holding = [HoldingAlarm(a.id, a.kind, a.message) for a in self.store.holding()]
             found = []
             for feature in self.features:
+                # its own alarms and the machine's hold it, never another feature's
+                holding = [HoldingAlarm(a.id, a.kind, a.message)
+                           for a in self.store.holding(feature=feature.name)]
                 where = f"seq IS NOT NULL AND {self._feature_sql['decisions']} = ?"
                 recent = [m for (m,) in self.store.db.execute(
                     f"SELECT measured FROM decisions WHERE {where} ORDER BY seq DESC LIMIT ?",
@@ -164,7 +166,8 @@ class StoreFeed:
                     f"SELECT gauge FROM readings WHERE gauge IS NOT NULL AND "
                     f"{self._feature_sql['readings']} = ? ORDER BY id DESC LIMIT 1",
                     (feature.name,)).fetchone()
-                found.append(status_of(feature, recent, latest, holding, law=self._law(),
+                found.append(status_of(feature, recent, latest, holding,
+                                       law=self._law(feature.name),
                                        gauge=gauge[0] if gauge else None))
             return found
 
@@ -175,13 +178,16 @@ class StoreFeed:
             f" FROM decisions WHERE {where} ORDER BY seq DESC LIMIT 1", (feature,)).fetchone()
         return None if row is None else DecisionIn(row[0], row[1], row[2], True, *row[4:])
 
-    def _law(self) -> str:
-        """The law the service really runs: the stored law state's, else the profile's."""
-        row = self.store.db.execute("SELECT law_state FROM decisions ORDER BY id DESC LIMIT 1"
-                                    ).fetchone()
+    def _law(self, feature: str) -> str:
+        """The law the service really runs for `feature`: its stored law state's, else the
+        profile's for it (each feature has its own law)."""
+        configured = self.profile.for_feature(feature).law.name
+        row = self.store.db.execute(
+            f"SELECT law_state FROM decisions WHERE {self._feature_sql['decisions']} = ? "
+            "ORDER BY id DESC LIMIT 1", (feature,)).fetchone()
         if row is not None:
-            return str(json.loads(row[0]).get("law", self.profile.law.name))
-        return self.profile.law.name
+            return str(json.loads(row[0]).get("law", configured))
+        return configured
 
     def process_events(self) -> list[dict[str, Any]]:
         """Dressings, wheel changes, restarts, new batches within the chart's window, marked on

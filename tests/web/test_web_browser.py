@@ -14,6 +14,7 @@ import queue
 import shutil
 import threading
 import time
+from datetime import UTC, datetime
 from decimal import Decimal
 from pathlib import Path
 
@@ -275,3 +276,91 @@ def test_re_measured_and_rejected_readings_are_marked(tmp_path, chromium):
         cell = page.locator("#alarms tr.active td").nth(3)
         assert cell.text_content() == HOSTILE and page.evaluate("window.pwned") is None
         assert page.text_content(".law") == "smtilc"  # the newest decision's law state
+
+
+SHAFT = {"od1": ("20.0000", "smtilc"), "od2": ("25.0000", "robust"), "od3": ("30.0000", "ewma")}
+
+
+def shaft_state(root: Path, parts: int) -> Path:
+    """A real three-feature state (the stepped shaft), made by the service in this process: each
+    diameter off its own way, a dressing of the machine before the last part, od3's gauge
+    reading one part far off (rejected)."""
+    from support.features import record, shaft_profile
+    from support.service import start_intake, write_record
+
+    from ncpost.process_events import EventKind, ProcessEvent, write_event
+
+    profile = shaft_profile(root)
+    intake = start_intake(root)
+    try:
+        for part in range(1, parts + 1):
+            if part == parts:
+                write_event(root / "inbox", ProcessEvent(
+                    EventKind.DRESS, datetime(2026, 12, 15, 9, 0, 0, tzinfo=UTC), part))
+            for n, name in enumerate(SHAFT, start=1):
+                size = Decimal(SHAFT[name][0]) + Decimal("0.0011") * n + Decimal("0.0002") * part
+                if (name, part) == ("od3", 4):
+                    size += Decimal("0.9")  # implausible: rejected, a red cross
+                write_record(root / "inbox", f"{part:06d}-{name}.json", record(part, name, size))
+            intake.run()
+    finally:
+        intake.close()
+    with Store(root / "state", create=False) as store, store.transaction():
+        store.add_alarm(NewAlarm("out_of_tolerance", "od2: 3 parts in a row out of tolerance",
+                                 parts, stops=True, feature="od2"))
+    return profile
+
+
+def test_three_features_each_with_its_own_chart_and_figures(tmp_path, chromium):
+    """The stepped shaft in Chromium: a section per feature, in the profile's order, each with
+    its own chart (its points, its desired size, its rejected reading, the dressing), its own
+    figures (law, offset, compensation, holding or not) and its own last parts, as the store
+    has them."""
+    parts = 8
+    profile = load_profile(shaft_state(tmp_path, parts))
+    state = tmp_path / "state"
+    with Store(state, create=False) as store:
+        latest = {name: store.latest_decision(final=True, feature=name) for name in SHAFT}
+        decided = {name: [d.part for d in store.final_decisions(feature=name)]
+                   for name in SHAFT}
+    assert decided["od3"] == [p for p in range(1, parts + 1) if p != 4]
+    with page_server(state, profile) as (url, _), chromium() as browser:
+        page = browser.new_page()
+        page.goto(url)
+        for name in SHAFT:
+            page.wait_for_selector(f"section[data-feature='{name}'] {POINTS}[data-part='{parts}']")
+        sections = page.locator("section.feature")
+        assert [sections.nth(i).get_attribute("data-feature") for i in range(3)] == list(SHAFT)
+        for name, (desired, law) in SHAFT.items():
+            root = f"section[data-feature='{name}']"
+            section = page.locator(root)
+            assert section.is_visible() and section.locator(".feature-name").text_content() == name
+            chart = section.locator("svg.control-chart")
+            assert chart.is_visible() and chart.bounding_box()["height"] > 200
+            points = section.locator(POINTS)
+            assert sorted(int(points.nth(i).get_attribute("data-part"))
+                          for i in range(points.count())) == decided[name]
+            last = latest[name]
+            assert section.locator(f"{POINTS}[data-part='{parts}'] title").text_content() == (
+                f"part {parts}: {last.measured:.4f} ({last.action})")
+            assert f"desired {float(desired):g}" in chart.text_content()
+            assert section.locator("dd.law").text_content() == law  # its own, not the newest's
+            # od2's own alarm holds od2 only
+            assert section.locator(".loop").text_content() == (
+                "holding" if name == "od2" else "compensating")
+            assert section.locator("dd.offset").text_content() == f"{last.offset_next} mm"
+            assert section.locator("dd.compensation").text_content() == (
+                f"{last.compensation_next:.4f} mm")
+            row = section.locator(".parts tbody tr").first
+            assert row.get_attribute("data-part") == str(parts)
+            assert row.locator("td").nth(1).text_content() == f"{last.measured:.4f}"
+            assert section.locator(".parts tbody tr").count() == len(decided[name])
+            # the dressing of the machine is marked on every feature's chart, before the part
+            assert chart.locator(f"line.event[data-part='{parts}']").count() == 1
+            assert chart.locator("text.label.event").all_text_contents() == ["dress"]
+            marks = section.locator("svg.control-chart path.rejected-mark")
+            assert marks.count() == (1 if name == "od3" else 0)
+        # the three charts are three: each its own points, not one feature's drawn thrice
+        ys = {name: page.locator(f"section[data-feature='{name}'] {POINTS}[data-part='1']")
+              .bounding_box()["y"] for name in SHAFT}
+        assert len({round(y) for y in ys.values()}) == 3
