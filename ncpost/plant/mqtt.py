@@ -127,31 +127,44 @@ class Outbox:
 
     def summary(self, profile: Profile, page_url: str | None) -> bytes:
         """What the plant page shows of this machine, from the store (retained, so a page
-        started later sees every machine at once): per feature the last part, the in-tolerance
-        count, the offset, the last RECENT readings."""
+        started later sees every machine at once): per feature (the profile's, in its order)
+        its law, size and tolerance, the last part, the in-tolerance count, the offset, the
+        last RECENT readings. The top-level law, desired and tolerance are the first
+        feature's (the law: "per feature" when the features' laws differ)."""
+        found = {f.name: self._feature_summary(profile, f.name) for f in profile.features}
+        laws = {f["law"] for f in found.values()}
+        first = next(iter(found.values()))
+        opened = self.store.alarms(open_only=True)
+        standing = [a for a in opened if a.holding or a.cleared_at is None]
+        return _payload({
+            "machine": self.machine, "page": page_url,
+            "law": first["law"] if len(laws) == 1 else "per feature",
+            "unit": profile.process.unit, "desired": first["desired"],
+            "tolerance": first["tolerance"], "features": found,
+            "open_alarms": len(standing), "holding": any(a.holding for a in opened)})
+
+    def _feature_summary(self, profile: Profile, name: str) -> dict[str, Any]:
         db = self.store.db
         total, good = db.execute("SELECT COUNT(*), COALESCE(SUM(oot_run = 0), 0) FROM decisions"
-                                 " WHERE seq IS NOT NULL").fetchone()
+                                 " WHERE seq IS NOT NULL AND feature = ?", (name,)).fetchone()
         recent = db.execute("SELECT part, measured, oot_run = 0 FROM decisions WHERE seq IS NOT"
-                            " NULL ORDER BY seq DESC LIMIT ?", (RECENT,)).fetchall()[::-1]
-        last = self.store.latest_decision(final=True)
-        feature = {"parts": total, "in_tolerance": good,
-                   "recent": [[part, measured, bool(ok)] for part, measured, ok in recent],
-                   "last_part": None, "measured": None, "offset_next": None,
-                   "compensation_next": None, "action": None}
+                            " NULL AND feature = ? ORDER BY seq DESC LIMIT ?",
+                            (name, RECENT)).fetchall()[::-1]
+        last = self.store.latest_decision(final=True, feature=name)
+        own = profile.for_feature(name)
+        feature: dict[str, Any] = {
+            "law": last.law_state.get("law", own.law.name) if last else own.law.name,
+            "desired": own.process.desired, "tolerance": own.process.tolerance,
+            "parts": total, "in_tolerance": good,
+            "recent": [[part, measured, bool(ok)] for part, measured, ok in recent],
+            "last_part": None, "measured": None, "offset_next": None,
+            "compensation_next": None, "action": None}
         if last is not None:
             feature.update({"last_part": last.part, "measured": last.measured,
                             "offset_next": float(last.offset_next),
                             "compensation_next": last.compensation_next,
                             "action": last.action})
-        law = last.law_state.get("law", profile.law.name) if last else profile.law.name
-        opened = self.store.alarms(open_only=True)
-        standing = [a for a in opened if a.holding or a.cleared_at is None]
-        return _payload({
-            "machine": self.machine, "page": page_url, "law": law,
-            "unit": profile.process.unit, "desired": profile.process.desired,
-            "tolerance": profile.process.tolerance, "features": {MAIN: feature},
-            "open_alarms": len(standing), "holding": any(a.holding for a in opened)})
+        return feature
 
     def open_alarms(self) -> bytes:
         return _payload({"machine": self.machine, "alarms": [

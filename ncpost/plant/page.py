@@ -48,10 +48,14 @@ def machine_view(name: str, status: str | None, summary: dict[str, Any] | None,
     else:
         state = State.ONLINE if status == "online" else State.OFFLINE
     features = []
-    for feature, f in sorted((summary.get("features") or {}).items()):
+    for feature, f in (summary.get("features") or {}).items():  # in the profile's order
         parts = f.get("parts") or 0
         features.append({
             "name": feature, "last_part": f.get("last_part"), "parts": parts,
+            # each feature its own law and size (an older ncpost sent the machine's only)
+            "law": f.get("law", summary.get("law")),
+            "desired": f.get("desired", summary.get("desired")),
+            "tolerance": f.get("tolerance", summary.get("tolerance")),
             "in_tolerance": f.get("in_tolerance") or 0,
             "rate": None if not parts else (f.get("in_tolerance") or 0) / parts,
             "offset": f.get("offset_next"), "measured": f.get("measured"),

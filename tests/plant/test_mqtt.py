@@ -184,3 +184,52 @@ def test_username_and_password_from_a_file(tmp_path):
     finally:
         sub.close()
         broker.stop()
+
+
+@pytest.mark.slow
+def test_the_retained_summary_has_one_entry_per_feature(tmp_path):
+    """A stepped shaft (od1 smtilc, od2 robust, od3 ewma) through `ncpost serve` and the real
+    Mosquitto: the plant page's retained summary has each feature, in the profile's order, with
+    its own law, size, tolerance, parts, last part, offset and recent readings, as the store."""
+    from support.features import record, shaft_profile
+
+    broker = broker_in(tmp_path / "broker").start()
+    sub = Subscriber(broker.port)
+    assert sub.subscribed.wait(5)
+    profile = shaft_profile(tmp_path)
+    with profile.open("a") as out:
+        out.write(f'\n[mqtt]\nurl = "{broker.url}"\nmachine = "shaft-1"\n')
+    sizes = {"od1": Decimal("20.0021"), "od2": Decimal("24.9968"), "od3": Decimal("30.0049")}
+    parts = 6
+    try:
+        with Serve(profile) as serve:
+            for part in range(1, parts + 1):
+                for name, size in sizes.items():
+                    if (name, part) == ("od3", parts):
+                        continue  # od3's last reading not in yet: its own last part
+                    write_record(tmp_path / "inbox", f"{part:06d}-{name}.json",
+                                 record(part, name, size + Decimal("0.0003") * part))
+                wait_until(lambda: not list((tmp_path / "inbox").glob("*.json")),
+                           what=f"part {part} decided")
+            wait_until(lambda: any(m.json["features"].get("od2", {}).get("last_part") == parts
+                                   for m in sub.on("ncpost/shaft-1/summary")),
+                       timeout=20, what="the summary of the last part")
+            assert serve.stop() == 0
+        summary = sub.on("ncpost/shaft-1/summary")[-1].json
+        hist = history(tmp_path / "state")
+    finally:
+        sub.close()
+        broker.stop()
+    assert list(summary["features"]) == ["od1", "od2", "od3"]
+    assert summary["law"] == "per feature" and summary["desired"] == 20.0
+    for name, law, desired, tolerance in [("od1", "smtilc", 20.0, 0.005),
+                                          ("od2", "robust", 25.0, 0.005),
+                                          ("od3", "ewma", 30.0, 0.008)]:
+        mine = [h for h in hist if h["feature"] == name and h["action"] != "remeasure"]
+        entry = summary["features"][name]
+        assert (entry["law"], entry["desired"], entry["tolerance"]) == (law, desired, tolerance)
+        assert entry["parts"] == len(mine) == (parts - 1 if name == "od3" else parts)
+        assert entry["last_part"] == mine[-1]["part"]
+        assert entry["offset_next"] == mine[-1]["offset_next"]
+        assert entry["measured"] == mine[-1]["measured"]
+        assert [r[:2] for r in entry["recent"]] == [[h["part"], h["measured"]] for h in mine]

@@ -55,6 +55,7 @@ function card(machine) {
   for (const f of machine.features) {
     const row = document.createElement("tr");
     row.dataset.feature = f.name;
+    row.title = f.law ? `law ${f.law}` : "";
     const cells = [f.name, f.last_part ?? "–", percent(f.rate),
       f.offset === null ? "–" : `${number(f.offset, 4)} ${machine.unit || ""}`];
     cells.forEach((text, i) => {
@@ -65,7 +66,7 @@ function card(machine) {
     });
     const spark = document.createElement("td");
     spark.className = "spark-cell";
-    spark.appendChild(sparkline(f.recent, machine.desired, machine.tolerance));
+    spark.appendChild(sparkline(f.recent, f.desired, f.tolerance));  // the feature's own band
     row.appendChild(spark);
     body.appendChild(row);
   }
