@@ -98,7 +98,8 @@ def test_a_linuxcnc_demo_terminated_halfway_stops_its_linuxcnc_and_leaves_nothin
     try:
         deadline = time.monotonic() + 300
         while not list(tmp_path.glob("ncpost-demo-*/jobs/*.ngc")):  # LinuxCNC runs parts
-            assert time.monotonic() < deadline and demo.poll() is None
+            assert time.monotonic() < deadline
+            assert demo.poll() is None, demo.communicate()[1][-2000:]
             time.sleep(0.1)
         [folder] = tmp_path.glob("ncpost-demo-*")
         assert len(processes_naming(folder)) >= 2  # the service and LinuxCNC's own
