@@ -12,6 +12,7 @@ import fcntl
 import os
 import shutil
 import signal
+import stat
 import subprocess
 import tempfile
 import time
@@ -52,6 +53,16 @@ def refuse_if_linuxcnc_runs() -> None:
                        f"first")
 
 
+def _reachable_temp() -> str:
+    """The temp folder, if another user (rtapi_app's RTAPI_UID) can pass through every folder
+    above it; else /tmp. A TMPDIR inside a private folder (pytest's, a user's 0700 one) made
+    LinuxCNC exit with 255 before it wrote a line."""
+    folder = Path(tempfile.gettempdir()).resolve()
+    if all(os.stat(f).st_mode & stat.S_IXOTH for f in (folder, *folder.parents)):
+        return str(folder)
+    return "/tmp"
+
+
 class HeadlessSim:
     """A headless LinuxCNC sim (machine on, homed) in `folder`; start() and stop() may repeat,
     and the tool table file in the folder survives a restart like on a real control."""
@@ -75,7 +86,8 @@ class HeadlessSim:
     def _env(self) -> dict[str, str]:
         # rtapi_app runs as RTAPI_UID and binds its socket there: a folder that user can reach
         # (the sim folder may be inside a 0700 one, like pytest's), with a 1777 one inside
-        self._rtapi_folder = Path(tempfile.mkdtemp(prefix="ncpost-rtapi-"))
+        self._rtapi_folder = Path(tempfile.mkdtemp(prefix="ncpost-rtapi-",
+                                                   dir=_reachable_temp()))
         self._rtapi_folder.chmod(0o755)
         fifo_folder = self._rtapi_folder / "fifo"
         fifo_folder.mkdir()
