@@ -141,3 +141,21 @@ def test_a_sigkill_mid_write_leaves_a_temp_file_that_the_next_start_removes(
             str(tmp_path / "jobs" / left[0])]
     assert sorted(p.name for p in (tmp_path / "jobs").iterdir()) == ["O9001.nc"]
     assert os.path.exists(tmp_path / "jobs" / "O9001.nc")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("outputs", "key"), [
+    ({"od1": OUTPUT, "od2": {**TWO["od2"], "file": "O9001.nc"}}, "feature.od2.output.file"),
+    ({"od1": {"kind": "linuxcnc", "tool": 3, "ini": "cell.ini"},
+      "od2": {"kind": "linuxcnc", "tool": 3, "ini": "cell.ini", "idle_timeout": 5}},
+     "feature.od2.output.tool"),
+])
+def test_two_features_writing_the_same_thing_are_refused_at_start(tmp_path: Path, outputs,
+                                                                   key) -> None:
+    profile = output_profile(tmp_path, outputs)
+    done = subprocess.run([sys.executable, "-m", "ncpost", "serve", "--profile", str(profile)],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 2
+    assert key in done.stderr and "writes the same" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+    assert list((tmp_path / "jobs").iterdir()) == []

@@ -57,9 +57,12 @@ class LinuxCNCGrinding:
         return x.quantize(self.resolution)
 
     def shift_of(self, text: str) -> Decimal:
-        if self._master_x is None:
-            self._master_x = self._finish_x(self.master, self.master_text)
         path = self.master if text == self.master_text else self.program
         if path.read_text(encoding="utf-8") != text:
             raise RuntimeError(f"{path} changed before LinuxCNC could run it")
-        return self._finish_x(path, text) - self._master_x
+        if self._master_x is None and path != self.master:  # a part before it: never so far
+            self._master_x = self._finish_x(self.master, self.master_text)
+        x = self._finish_x(path, text)
+        if self._master_x is None:  # the first part ground with the master is the reference
+            self._master_x = x
+        return x - self._master_x
