@@ -43,20 +43,36 @@ def test_the_offset_program_drop_is_atomic_and_the_same_bytes_each_time(tmp_path
     assert sorted(p.name for p in tmp_path.iterdir()) == ["O9001.nc"]  # no temp file left
 
 
+def short_release(folder: Path) -> Path:
+    """The released master's start (units, modes, `T1 M6 G43`), the approach and the last
+    blocks of its finishing pass, a short spark-out and its end: the X of the finishing pass
+    is what is compared, and the whole pass adds 7 s a run (the demo test runs all of it)."""
+    lines = RELEASED.read_text().splitlines()
+    mount = next(i for i, line in enumerate(lines) if line.startswith("T1 M6 G43"))
+    finish = lines.index("(FINISH PASS: STOCK 0.000 MM ON THE RADIUS)")
+    spark = next(i for i, line in enumerate(lines) if line.startswith("G4 "))
+    program = [*lines[:mount + 1], *lines[finish:finish + 3], *lines[spark - 2:spark],
+               "G4 P0.5 (spark out)", *lines[spark + 1:]]
+    path = folder / "released_short.ngc"
+    path.write_text("\n".join(program) + "\n")
+    return path
+
+
 @pytest.mark.slow
 def test_the_released_master_grinds_at_x_plus_the_kept_offset(sim, tmp_path) -> None:
+    released = short_release(tmp_path)
     with LinuxCNCLink(ini=sim.ini) as link:
         link.wait_idle(60)
         link.feed_override(100.0)
         link.mdi("T1 M6 G43")  # the wheel is mounted before the batch starts
         output = ToolOffsetOutput(LinuxCNCOutput(tool=1, ini=str(sim.ini)), RESOLUTION,
                                   state_file(tmp_path, "main"), link=link)
-        line = finish_pass_line(RELEASED.read_text())
+        line = finish_pass_line(released.read_text())
         xs = {}
         for part, offset in enumerate([Decimal(0), Decimal("0.0123")], start=1):
             result = output.apply(part, offset)
             assert result.value == result.base + offset
-            x, _ = link.run_and_sample(RELEASED, line)
+            x, _ = link.run_and_sample(released, line)
             xs[offset] = x.quantize(RESOLUTION)
         assert xs[Decimal("0.0123")] - xs[Decimal(0)] == Decimal("0.0123")
         assert output.state().part == 2
