@@ -14,7 +14,7 @@ from ncpost.sim.demo import scenario_path
 from ncpost.sim.grinder import with_noise
 from ncpost.sim.series import load_series, write_series
 
-PARTS = 4
+PARTS = 3  # the first from the master, two from decided programs: part for part
 
 
 @pytest.mark.slow

@@ -78,7 +78,7 @@ def test_write_waits_for_the_running_program(sim, link, tmp_path):
 def test_the_wait_for_idle_is_bounded(sim, link, tmp_path):
     writer = ToolOffsetWriter(link, tmp_path / "state.json", RESOLUTION, idle_timeout=0.3)
     before = table_x(link)
-    link.run_program(dwell_program(tmp_path, "5"))
+    link.run_program(dwell_program(tmp_path, "2"))
     with pytest.raises(ToolOffsetError) as refused:
         writer.write(TOOL, Decimal("0.0100"))
     assert refused.value.fault is OffsetFault.BUSY

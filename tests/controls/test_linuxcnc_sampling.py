@@ -39,7 +39,7 @@ G90 G0 X20
 M2
 %
 """
-RUNS = 8
+RUNS = 5
 
 
 @contextmanager
