@@ -327,12 +327,17 @@ def test_a_demo_that_stops_halfway_leaves_no_folder_and_no_service(how: str,
                              "--chart", str(tmp_path / "chart.png")], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        # The ready line: printed once the demo's SIGTERM handler is in place (a signal before
+        # it ends the demo by the default action, -15, with its folders left behind)
+        assert demo.stdout is not None
+        ready = demo.stdout.readline()
+        assert ready.startswith("demo folders: "), ready + demo.stderr.read()
+        [folder] = tmp_path.glob("ncpost-demo-*")  # the line may wrap a long path
+        # a part in: the service runs and has decided one (its program in the job folder)
         deadline = time.monotonic() + 60
-        while not list(tmp_path.glob("ncpost-demo-*/state/ncpost.db")):
+        while not list(folder.glob("jobs/*.nc")):
             assert time.monotonic() < deadline and demo.poll() is None
-            time.sleep(0.05)
-        [folder] = tmp_path.glob("ncpost-demo-*")
-        time.sleep(0.5)  # a few parts in
+            time.sleep(0.01)
         if how == "sigterm":
             demo.send_signal(signal.SIGTERM)
         else:
