@@ -20,6 +20,8 @@ from support.service import (
     write_record,
 )
 
+from ncpost.loop.store import Store
+
 
 def grind(root: Path, serve: Serve, parts: range, size: str) -> None:
     for part in parts:
@@ -27,6 +29,15 @@ def grind(root: Path, serve: Serve, parts: range, size: str) -> None:
         wait_until(lambda p=part: (h := program_header(root / "jobs" / "O1234.nc"))
                    and h[0] == p + 1, what=f"part {part}'s program")
     assert serve is not None
+
+
+def stop_clean(serve: Serve, root: Path) -> None:
+    """SIGTERM, and every record archived. Killed (Serve's exit) right after the last program
+    appeared, the service had not yet archived that part's record: the start on the broken
+    state took it as a new reading, and with the older backup or another machine's state
+    raised `part_missing` within milliseconds of `state_mismatch` (two alarms at start)."""
+    assert serve.stop() == 0
+    assert not list((root / "inbox").glob("*.json"))
 
 
 def decisions(serve: Serve, part: int) -> list[dict]:
@@ -59,12 +70,15 @@ def test_a_state_that_does_not_explain_the_job_program_holds_until_adopt_or_rese
         other_profile = write_profile(other, service={"hold_on": []})
         with Serve(other_profile) as serve:
             grind(other, serve, range(1, 3), "9.4300")
+            stop_clean(serve, other)
     with Serve(profile) as serve:
         grind(root, serve, range(1, 2), "9.4395")
+        stop_clean(serve, root)
     backup = tmp_path / "backup"
     shutil.copytree(state, backup)
     with Serve(profile) as serve:
         grind(root, serve, range(2, 4), "9.4395")
+        stop_clean(serve, root)
     part, com, _, _ = program_header(job)
     assert part == 4 and com != 0
     before = job.read_bytes()
@@ -98,10 +112,7 @@ def test_a_state_that_does_not_explain_the_job_program_holds_until_adopt_or_rese
         assert not [e for e in serve.events("alarm") if e["kind"] == "state_mismatch"]
 
 
-@pytest.mark.slow
-def test_a_state_command_without_a_mismatch_says_so(tmp_path: Path) -> None:
-    profile = write_profile(tmp_path)
-    with Serve(profile):
-        pass
-    done = ncpost("state", "adopt", "--state", str(tmp_path / "state"))
+def test_a_state_command_without_a_mismatch_says_so(tmp_path: Path, cli) -> None:
+    Store(tmp_path / "state").close()  # the state a service made, no mismatch in it
+    done = cli("state", "adopt", "--state", tmp_path / "state")
     assert done.returncode == 2 and "no state mismatch" in done.stderr
