@@ -11,6 +11,7 @@ import pytest
 from support.demo import assert_same_parts, png_size
 from support.run import run_ncpost
 
+from ncpost.loop.store import Store
 from ncpost.sim.capability import capability
 from ncpost.sim.demo import DemoResult, scenario_path, summary_table
 from ncpost.sim.grinder import with_noise
@@ -101,6 +102,9 @@ def test_report_from_the_state_the_service_wrote(tmp_path):
         assert "<th>parts</th><td>6</td>" in page.read_text()
         bad = run_ncpost("report", "--state", tmp_path, "-o", png)
         assert bad.returncode == 2 and "no ncpost state here" in bad.stderr
+        # the demo's master is its own, whole copy: part 1 does not wait for it to settle
+        with Store(Path(state), create=False) as store:
+            assert [a.kind for a in store.alarms()] == []
     finally:
         shutil.rmtree(folder, ignore_errors=True)
 
