@@ -4,9 +4,10 @@ waited for."""
 
 from __future__ import annotations
 
+import os
 import signal
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 from ncpost.gauge.listener import Listener
 from ncpost.loop.config import ServiceConfig
@@ -16,6 +17,35 @@ from ncpost.loop.service import Remeasurer, Service
 from ncpost.loop.sinks import Sink
 from ncpost.loop.store import now
 from ncpost.plant.outputs import PlantOutputs
+
+
+class SignalRelay:
+    """Wakes the loop the moment SIGTERM or SIGINT comes. The Python handler only runs when the
+    main thread next runs Python code, and the main thread waits on the watcher for up to half
+    a second a turn (a signal delivered to another thread does not interrupt that wait): a stop
+    took that long. The signal's C handler writes its number to a pipe (signal.set_wakeup_fd);
+    this thread reads it and calls `wake` from outside the handler, where taking a lock is
+    safe. Made and closed in the main thread."""
+
+    def __init__(self, wake: Callable[[], None]) -> None:
+        self._read, write = os.pipe()
+        os.set_blocking(write, False)
+        self._write = write
+        self._previous = signal.set_wakeup_fd(write, warn_on_full_buffer=False)
+        self._wake = wake
+        self._thread = threading.Thread(target=self._run, name="signal-relay", daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while data := os.read(self._read, 64):  # b"" once closed
+            if {signal.SIGTERM, signal.SIGINT} & set(data):
+                self._wake()
+
+    def close(self) -> None:
+        signal.set_wakeup_fd(self._previous)
+        os.close(self._write)  # the thread reads the end of the pipe and returns
+        self._thread.join(timeout=5)
+        os.close(self._read)
 
 
 def open_service(config: ServiceConfig, log: EventLog, remeasure: Remeasurer | None,
@@ -55,6 +85,7 @@ def run_service(config: ServiceConfig, log: EventLog | None = None,
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    relay = SignalRelay(lambda: service_box[0].watcher.wake.set() if service_box else None)
     listener_stop = threading.Event()
     thread = None
     remeasure = None
@@ -77,6 +108,7 @@ def run_service(config: ServiceConfig, log: EventLog | None = None,
         plant = PlantOutputs(config.profile, config.state, log).start()
         service.run(stop)
     finally:
+        relay.close()
         if plant is not None:
             plant.stop()
         listener_stop.set()
