@@ -260,7 +260,7 @@ class Demo:
         data["gauge"]["mode"] = "free"  # the grinder triggers each reading, as the machine does
         data["gauge"].pop("trigger", None)  # request mode's trigger (the LinuxCNC profile's)
         # master_settle 0: the master is the demo's own copy, whole before the service starts;
-        # waiting for it to settle held part 1's program under a master_changing alarm
+        # with the shipped 2 s the demo waited that long for master_ready before part 1
         data["service"].update(inbox="inbox", jobs="jobs", state="state", master_settle=0.0)
         data["process"]["queue"] = self.queue
         if self.output == "tool-offset":
