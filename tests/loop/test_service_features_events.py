@@ -8,6 +8,7 @@ is a bad record."""
 from __future__ import annotations
 
 import re
+import shutil
 from datetime import UTC, datetime
 from decimal import Decimal
 from pathlib import Path
@@ -55,14 +56,28 @@ def stored_events(root: Path) -> list[tuple[str, int, str]]:
         return [(e["kind"], e["part"], e["feature"]) for e in store.events()]
 
 
+@pytest.fixture(scope="module")
+def six_parts(tmp_path_factory) -> Path:
+    """A shop folder whose service has decided parts 1-6 of every feature and stopped: made
+    once, copied for each test (18 records each was most of these tests' time)."""
+    root = tmp_path_factory.mktemp("six_parts")
+    shaft_profile(root)
+    intake = start_intake(root)
+    try:
+        grind(intake, root, range(1, 7))
+    finally:
+        intake.close()
+    return root
+
+
 @pytest.mark.parametrize("kind", KINDS)
 @pytest.mark.parametrize("feature", [None, *FEATURES])
 def test_an_event_is_told_to_every_feature_without_one_and_to_its_own_with_one(
-        tmp_path, kind, feature) -> None:
-    shaft_profile(tmp_path)
+        tmp_path, six_parts, kind, feature) -> None:
+    tmp_path = tmp_path / "shop"
+    shutil.copytree(six_parts, tmp_path, symlinks=True)
     intake = start_intake(tmp_path)
     try:
-        grind(intake, tmp_path, range(1, 7))
         event(tmp_path, EventKind(kind), 7, feature)
         intake.run()
         told = intake.events("event")
