@@ -101,6 +101,7 @@ def test_on_request_every_stx_is_the_next_parts_first_reading() -> None:
             stop.set()
 
 
+@pytest.mark.slow  # waits out the counter's real timing (~0.5 s)
 def test_every_stx_is_answered_with_the_part_on_display_as_a_real_counter(
         tmp_path: Path) -> None:
     """A real ND 28x answers any STX with what it shows: the same part again and again, until

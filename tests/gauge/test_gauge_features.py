@@ -149,6 +149,7 @@ def test_a_remeasure_of_one_feature_files_that_features_line_only(tmp_path: Path
     assert len(run.files()) == 4 and run.listener.stats["unasked"] == 2
 
 
+@pytest.mark.slow  # real triggers and timeouts (~0.7 s)
 def test_one_feature_per_trigger_in_a_fixed_order(tmp_path: Path) -> None:
     counter = MultiChannel(one_per_stx=True)
     profile = shaft(tmp_path, mode="request", per_trigger="one-feature")

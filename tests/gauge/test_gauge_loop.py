@@ -11,6 +11,7 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
+import pytest
 from support.loop_line import LoopLine, wait_for_counts
 
 from ncpost.gauge.listener import Listener
@@ -176,6 +177,7 @@ def test_request_mode_asks_again_for_a_spoiled_answer_not_an_implausible_one(
     assert told == [(1, False), (2, True)]
 
 
+@pytest.mark.slow  # waits out real timeouts (1.4 s)
 def test_request_mode_sends_stx_and_retries_with_xon_first(tmp_path: Path) -> None:
     with Counter(tmp_path, mode="request") as counter:
         assert counter.take(1, timeout=0.5) == b""  # no part ready: nothing is asked

@@ -245,7 +245,7 @@ def test_the_emulator_on_a_given_port(pty_pair: Any, on_request: bool) -> None:
         emulator.close()
 
 
-@pytest.mark.parametrize("flush_after", [0.2, None])
+@pytest.mark.parametrize("flush_after", [0.2, pytest.param(None, marks=pytest.mark.slow)])
 def test_the_first_line_waits_for_the_readers_flush_not_just_its_open(
         flush_after: float | None) -> None:
     # pyserial opens, configures, then flushes: a line written in between is lost. A reader that

@@ -173,6 +173,7 @@ def test_an_interval_is_counted_from_the_last_reading_across_reconnects() -> Non
 
 # --- the listener with a real counter on loop:// ------------------------------------------------
 
+@pytest.mark.slow  # holds the line for real (1.5 s)
 def test_the_listener_reads_one_part_per_rising_dsr_however_long_it_is_held(
         tmp_path: Path) -> None:
     port = LoopCounter()

@@ -115,7 +115,11 @@ PILLS = [
 ]
 
 
-@pytest.mark.parametrize(("make", "says"), [p[1:] for p in PILLS], ids=[p[0] for p in PILLS])
+# A directory takes no hard link: it is renamed aside, and stopping the watcher (the restart)
+# waits out watchdog's 0.5 s hold on that unpaired move: slow.
+@pytest.mark.parametrize(("make", "says"), [
+    pytest.param(*p[1:], id=p[0], marks=[pytest.mark.slow] if p[0] == "directory" else [])
+    for p in PILLS])
 def test_a_poison_pill_is_quarantined_once_and_the_next_part_is_decided(intake, make, says):
     write_record(intake.inbox, "000001.json", record_text(1, "9.4380"))
     pill = intake.inbox / "0000000002-000002.json"
