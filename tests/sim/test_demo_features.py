@@ -9,7 +9,7 @@ import shutil
 from pathlib import Path
 
 import pytest
-from support.run import run_ncpost
+from support.demo import assert_no_false_master_alarm
 
 from ncpost.laws import make_law
 from ncpost.loop.store import Store
@@ -20,10 +20,10 @@ from ncpost.sim.series import load_series
 
 
 @pytest.mark.slow
-def test_the_stepped_shaft_demo_agrees_with_each_features_replay(tmp_path: Path) -> None:
+def test_the_stepped_shaft_demo_agrees_with_each_features_replay(tmp_path: Path, cli) -> None:
     chart = tmp_path / "shaft.png"
-    done = run_ncpost("demo", "--scenario", "stepped_shaft", "--json", "--keep", "--chart",
-                      chart, timeout=300)
+    done = cli("demo", "--scenario", "stepped_shaft", "--speed", "4", "--json", "--keep",
+               "--chart", chart, timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     result = json.loads(done.stdout)
     folder = Path(result["folder"])
@@ -45,5 +45,6 @@ def test_the_stepped_shaft_demo_agrees_with_each_features_replay(tmp_path: Path)
                                                             for r in expected.rows]
         assert result["features"]["od2"]["remeasured"]  # the chips were measured again
         assert chart.stat().st_size > 0
+        assert_no_false_master_alarm(folder)
     finally:
         shutil.rmtree(folder, ignore_errors=True)

@@ -1,6 +1,23 @@
-"""What a demo run is checked against: the replay part for part, and a PNG's size."""
+"""What a demo run is checked against: the replay part for part, a PNG's size, and no false
+alarm at its start."""
 
+import json
 import struct
+from pathlib import Path
+
+from ncpost.loop.store import Store
+
+
+def assert_no_false_master_alarm(folder: Path) -> None:
+    """The demo copies the master into its folder just before the service starts: no reading
+    may meet that master still settling (a master_changing alarm at part 1). The service said
+    `master_ready` before its first record, and the state holds no alarm at all."""
+    with Store(folder / "state", create=False) as store:
+        assert [(a.kind, a.part) for a in store.alarms()] == []
+    log = [json.loads(line) for line in (folder / "state" / "serve.log").read_text()
+           .splitlines() if line.startswith("{")]
+    kinds = [e["event"] for e in log]
+    assert kinds.index("master_ready") < kinds.index("record")
 
 
 def png_size(data: bytes) -> tuple[int, int]:
