@@ -68,15 +68,14 @@ def _page_overwritten(data: bytes) -> bytes:
     return data[:middle] + _garbage(data[middle:middle + page]) + data[middle + page:]
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("damage", [_garbage, _truncated, _page_overwritten],
                          ids=["garbage", "truncated", "a-page-overwritten"])
-def test_a_damaged_store_is_named_and_kept(tmp_path, damage):
+def test_a_damaged_store_is_named_and_kept(tmp_path, cli, damage):
     profile = write_profile(tmp_path)
     db = tmp_path / "state" / DB_NAME
     damaged = damage(_state_with_readings(db.parent, 3000))
     db.write_bytes(damaged)
-    done = ncpost("serve", "--profile", str(profile), cwd=tmp_path)
+    done = cli("serve", "--profile", profile, cwd=tmp_path, timeout=30)
     assert done.returncode == 2, done.stderr
     [line] = done.stderr.strip().splitlines()
     assert line.startswith(f"ncpost: {db}: not a readable ncpost state database")
@@ -93,15 +92,14 @@ READERS = [
 ]
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize("damage", [_garbage, _truncated, _page_overwritten],
                          ids=["garbage", "truncated", "a-page-overwritten"])
-def test_every_command_reading_a_damaged_store_names_it(tmp_path, damage):
+def test_every_command_reading_a_damaged_store_names_it(tmp_path, cli, damage):
     db = tmp_path / "state" / DB_NAME
     damaged = damage(_state_with_readings(db.parent, 3000))
     db.write_bytes(damaged)
     for command in READERS:
-        done = ncpost(*command, "--state", str(db.parent), cwd=tmp_path)
+        done = cli(*command, "--state", db.parent, cwd=tmp_path, timeout=30)
         assert done.returncode == 2, (command, done.stderr)
         [line] = done.stderr.strip().splitlines()
         assert line.startswith(f"ncpost: {db}: not a readable ncpost state database"), command
