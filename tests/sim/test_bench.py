@@ -3,10 +3,7 @@
 from __future__ import annotations
 
 import json
-import os
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
@@ -33,10 +30,10 @@ from ncpost.sim.series import Series, load_series, write_series
 SHORT = 25  # parts of each scenario in the quick runs
 
 
-def ncpost(*args: str) -> subprocess.CompletedProcess:
-    env = dict(os.environ, COLUMNS="200")
-    return subprocess.run([sys.executable, "-m", "ncpost", *args], capture_output=True,
-                          text=True, env=env, timeout=120)
+@pytest.fixture(autouse=True)
+def wide_table(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The bench's table at 200 columns, so no row wraps (`cli` runs the command here)."""
+    monkeypatch.setenv("COLUMNS", "200")
 
 
 @pytest.fixture(scope="module")
@@ -93,9 +90,8 @@ def test_bad_plant_in_the_file_name(stem: str) -> None:
         plant_of(Path(f"{stem}.csv"))
 
 
-@pytest.mark.slow
-def test_json_has_the_contract_shape_and_the_replay_figures(short_suite: Path) -> None:
-    done = ncpost("bench", "--scenarios", str(short_suite), "--json")
+def test_json_has_the_contract_shape_and_the_replay_figures(short_suite: Path, cli) -> None:
+    done = cli("bench", "--scenarios", str(short_suite), "--json")
     assert done.returncode == 0, done.stderr
     data = json.loads(done.stdout)
     assert list(data) == ["scenarios"]
@@ -117,22 +113,20 @@ def test_json_has_the_contract_shape_and_the_replay_figures(short_suite: Path) -
         assert figures == {key: summary[key] for key in figures}
 
 
-@pytest.mark.slow
-def test_gain_option_replaces_every_scenarios_gain(short_suite: Path) -> None:
-    done = ncpost("bench", "--scenarios", str(short_suite), "--json", "--gain", "2")
+def test_gain_option_replaces_every_scenarios_gain(short_suite: Path, cli) -> None:
+    done = cli("bench", "--scenarios", str(short_suite), "--json", "--gain", "2")
     assert done.returncode == 0, done.stderr
     data = json.loads(done.stdout)["scenarios"]
     # the gain-mismatch scenarios hold the same series as Table 2: with one gain they agree
     assert data["table2_baseline__gain=0.5"] == data["table2_baseline"]
     assert data["table2_baseline__gain=2"] == data["table2_baseline"]
-    assert ncpost("bench", "--scenarios", str(short_suite), "--gain", "0").returncode == 2
+    assert cli("bench", "--scenarios", str(short_suite), "--gain", "0").returncode == 2
 
 
-@pytest.mark.slow
-def test_table_marks_the_best_of_each_row(tmp_path: Path) -> None:
+def test_table_marks_the_best_of_each_row(tmp_path: Path, cli) -> None:
     # a 10 um step: doing nothing leaves every part after it bad, the paper's law one
     write_series(tmp_path / "step.csv", load_series(default_dir() / "paper_step.csv"))
-    done = ncpost("bench", "--scenarios", str(tmp_path))
+    done = cli("bench", "--scenarios", str(tmp_path))
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     good = next(line for line in lines if "step" in line and "good after 1st" in line)
@@ -155,18 +149,17 @@ def test_table_from_results_counts_bad_parts() -> None:
     assert [c.header for c in grid.columns] == ["scenario", "figure", "none", "smtilc"]
 
 
-@pytest.mark.slow
-def test_bad_folders_are_bad_input(tmp_path: Path) -> None:
-    empty = ncpost("bench", "--scenarios", str(tmp_path))
+def test_bad_folders_are_bad_input(tmp_path: Path, cli) -> None:
+    empty = cli("bench", "--scenarios", str(tmp_path))
     assert empty.returncode == 2 and "no *.csv" in empty.stderr
     (tmp_path / "broken.csv").write_text("part,dimension\n1,9.435\n2,abc\n")
-    broken = ncpost("bench", "--scenarios", str(tmp_path))
+    broken = cli("bench", "--scenarios", str(tmp_path))
     assert broken.returncode == 2
     assert "broken.csv:3" in broken.stderr and "abc" in broken.stderr
     assert len(broken.stderr.strip().splitlines()) == 1
     (tmp_path / "broken.csv").unlink()
     write_series(tmp_path / "s__gain=x.csv", load_series(default_dir() / "paper_step.csv"))
-    named = ncpost("bench", "--scenarios", str(tmp_path))
+    named = cli("bench", "--scenarios", str(tmp_path))
     assert named.returncode == 2 and "s__gain=x.csv" in named.stderr
 
 
@@ -228,10 +221,9 @@ def test_table_shows_robust_without_events_the_bound_and_the_multiples(tmp_path:
     assert list(grid.columns[1].cells)[-1] == "x bound"
 
 
-@pytest.mark.slow
-def test_no_events_option(short_suite: Path) -> None:
-    told = json.loads(ncpost("bench", "--scenarios", str(short_suite), "--json").stdout)
-    done = ncpost("bench", "--scenarios", str(short_suite), "--json", "--no-events")
+def test_no_events_option(short_suite: Path, cli) -> None:
+    told = json.loads(cli("bench", "--scenarios", str(short_suite), "--json").stdout)
+    done = cli("bench", "--scenarios", str(short_suite), "--json", "--no-events")
     assert done.returncode == 0, done.stderr
     plain = json.loads(done.stdout)["scenarios"]
     for name, row in plain.items():

@@ -5,7 +5,7 @@ import io
 import json
 
 import pytest
-from support.run import DATA, run_ncpost
+from support.run import DATA
 
 from ncpost.laws import Law, Settings, law_from_state, make_law
 from ncpost.process_events import EventKind
@@ -106,9 +106,8 @@ def test_state_restore_mid_series_changes_nothing():
     assert second.rows == whole.rows[30:]
 
 
-@pytest.mark.slow
-def test_cli_json_summary_has_contract_shape():
-    proc = run_ncpost("replay", DATA / "table2_baseline.csv", "--law", "smtilc", "--json")
+def test_cli_json_summary_has_contract_shape(cli):
+    proc = cli("replay", DATA / "table2_baseline.csv", "--law", "smtilc", "--json")
     assert proc.returncode == 0, proc.stderr
     summary = json.loads(proc.stdout)
     assert list(summary) == [
@@ -119,10 +118,9 @@ def test_cli_json_summary_has_contract_shape():
     assert summary["params"]["alpha"] == 10.0 and summary["params"]["mu"] == 0.5
 
 
-@pytest.mark.slow
-def test_cli_csv_columns_and_output_file(tmp_path):
+def test_cli_csv_columns_and_output_file(tmp_path, cli):
     out = tmp_path / "run.csv"
-    proc = run_ncpost("replay", DATA / "paper_step.csv", "--param", "alpha=20", "-o", out)
+    proc = cli("replay", DATA / "paper_step.csv", "--param", "alpha=20", "-o", out)
     assert proc.returncode == 0, proc.stderr
     rows = list(csv.DictReader(io.StringIO(out.read_text())))
     assert tuple(rows[0]) == COLUMNS
@@ -130,7 +128,6 @@ def test_cli_csv_columns_and_output_file(tmp_path):
     assert {r["action"] for r in rows} <= {"hold", "compensate", "limit", "remeasure", "alarm"}
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(
     ("content", "expected"),
     [
@@ -149,10 +146,10 @@ def test_cli_csv_columns_and_output_file(tmp_path):
         ("part,dimension,noise_free\n1,9.4,x\n", "x.csv:2: column 'noise_free': 'x' is not a"),
     ],
 )
-def test_bad_series_exit_2_with_one_line(tmp_path, content, expected):
+def test_bad_series_exit_2_with_one_line(tmp_path, content, expected, cli):
     bad = tmp_path / "x.csv"
     bad.write_text(content)
-    proc = run_ncpost("replay", "x.csv", "-o", "out.csv", cwd=tmp_path)
+    proc = cli("replay", "x.csv", "-o", "out.csv", cwd=tmp_path)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(f"ncpost: {expected}"), proc.stderr
@@ -160,7 +157,6 @@ def test_bad_series_exit_2_with_one_line(tmp_path, content, expected):
     assert [p.name for p in tmp_path.iterdir()] == ["x.csv"]
 
 
-@pytest.mark.slow
 @pytest.mark.parametrize(
     ("toml", "expected"),
     [
@@ -174,17 +170,16 @@ def test_bad_series_exit_2_with_one_line(tmp_path, content, expected):
          "bad.toml: key 'law.params.alpha': alpha must satisfy alpha > 0 (got -1.0)"),
     ],
 )
-def test_bad_profile_exit_2_naming_the_key(tmp_path, toml, expected):
+def test_bad_profile_exit_2_naming_the_key(tmp_path, toml, expected, cli):
     (tmp_path / "bad.toml").write_text(toml)
-    proc = run_ncpost("replay", DATA / "paper_step.csv", "--profile", "bad.toml", cwd=tmp_path)
+    proc = cli("replay", DATA / "paper_step.csv", "--profile", "bad.toml", cwd=tmp_path)
     assert proc.returncode == 2
     lines = proc.stderr.strip().splitlines()
     assert len(lines) == 1 and expected in lines[0], proc.stderr
 
 
-@pytest.mark.slow
-def test_unknown_param_names_the_law_and_param():
-    proc = run_ncpost("replay", DATA / "paper_step.csv", "--param", "gamma=1")
+def test_unknown_param_names_the_law_and_param(cli):
+    proc = cli("replay", DATA / "paper_step.csv", "--param", "gamma=1")
     assert proc.returncode == 2
     assert "law 'smtilc' has no parameter 'gamma'" in proc.stderr
 
@@ -238,11 +233,10 @@ def test_the_peers_ignore_events(name):
     assert told.rows == replay(series, make_law(load_profile(), name)).rows
 
 
-@pytest.mark.slow
-def test_cli_tells_the_law_the_events_unless_asked_not_to():
+def test_cli_tells_the_law_the_events_unless_asked_not_to(cli):
     wear = DATA / "scenarios" / "wheel_wear.csv"
-    told = run_ncpost("replay", wear, "--law", "robust", "--json")
-    plain = run_ncpost("replay", wear, "--law", "robust", "--json", "--no-events")
+    told = cli("replay", wear, "--law", "robust", "--json")
+    plain = cli("replay", wear, "--law", "robust", "--json", "--no-events")
     assert told.returncode == plain.returncode == 0, told.stderr + plain.stderr
     assert json.loads(told.stdout)["in_tolerance_after_first"] == 118  # dressings 71, 106 good
     assert json.loads(plain.stdout)["in_tolerance_after_first"] == 117
