@@ -1,4 +1,5 @@
-"""`ncpost rewrite` as a user runs it: a subprocess, exit codes, stdout, atomic -o."""
+"""`ncpost rewrite` as a user runs it: a subprocess (its bytes on stdout, exit codes, atomic -o);
+its refusals of bad arguments in-process."""
 
 from __future__ import annotations
 
@@ -89,7 +90,8 @@ def test_unsupported_program_exits_2_naming_line_and_construct(tmp_path: Path) -
     assert done.returncode == 2 and done.stdout == b""
 
 
-@pytest.mark.slow
+# Refusals: one line on stderr and exit 2 before any output, which the in-process command line
+# shows as well as a subprocess (the byte-exact outputs above stay subprocesses).
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -100,18 +102,17 @@ def test_unsupported_program_exits_2_naming_line_and_construct(tmp_path: Path) -
         (["--offset", "0.004", "--header-part", "1", "--law", "a(b"], "law name"),
     ],
 )
-def test_bad_arguments_exit_2(args: list[str], message: str) -> None:
-    done = ncpost("rewrite", str(SAMPLES / "insert_35deg_fanuc.nc"), *args)
+def test_bad_arguments_exit_2(args: list[str], message: str, cli) -> None:
+    done = cli("rewrite", SAMPLES / "insert_35deg_fanuc.nc", *args)
     assert done.returncode == 2
-    assert message in done.stderr.decode()
-    assert done.stdout == b""
+    assert message in done.stderr
+    assert done.stdout == ""
 
 
-@pytest.mark.slow
-def test_missing_program_exits_2(tmp_path: Path) -> None:
-    done = ncpost("rewrite", str(tmp_path / "nothing.nc"), "--offset", "0.004")
+def test_missing_program_exits_2(tmp_path: Path, cli) -> None:
+    done = cli("rewrite", tmp_path / "nothing.nc", "--offset", "0.004")
     assert done.returncode == 2
-    assert "cannot read NC program" in done.stderr.decode()
+    assert "cannot read NC program" in done.stderr
 
 
 @pytest.mark.slow
