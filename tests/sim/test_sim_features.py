@@ -11,7 +11,6 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from support.run import run_ncpost
 
 from ncpost.errors import BadInput
 from ncpost.laws import make_law
@@ -129,10 +128,11 @@ def three_feature_state(state: Path) -> None:
 
 
 @pytest.mark.slow  # matplotlib
-def test_report_has_one_capability_row_and_one_run_chart_per_feature(tmp_path: Path) -> None:
+def test_report_has_one_capability_row_and_one_run_chart_per_feature(tmp_path: Path,
+                                                                      cli) -> None:
     three_feature_state(tmp_path / "state")
     page = tmp_path / "report.html"
-    done = run_ncpost("report", "--state", tmp_path / "state", "-o", page)
+    done = cli("report", "--state", tmp_path / "state", "-o", page)
     assert done.returncode == 0, done.stderr
     lines = done.stdout.splitlines()
     assert [line.split(":")[0] for line in lines] == ["od1", "od2", "od3", "report"]
@@ -143,7 +143,7 @@ def test_report_has_one_capability_row_and_one_run_chart_per_feature(tmp_path: P
     assert re.findall(r"<tr><th>(od\d)</th>", table) == ["od1", "od2", "od3"]
     assert text.count('<img alt="run chart of') == 3
     png = tmp_path / "report.png"
-    assert run_ncpost("report", "--state", tmp_path / "state", "-o", png).returncode == 0
+    assert cli("report", "--state", tmp_path / "state", "-o", png).returncode == 0
     assert png_height(png.read_bytes()) == 3 * 600
 
 
