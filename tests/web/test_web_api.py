@@ -6,6 +6,8 @@ from __future__ import annotations
 import json
 import stat
 import time
+from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 from support.service import Serve, ncpost, record_text, wait_until, write_profile, write_record
@@ -20,11 +22,20 @@ def token_of(state) -> str:
     return (state / TOKEN_FILE).read_text().strip()
 
 
-def test_history_and_alarms_are_byte_for_byte_the_command_line(cli, tmp_path):
-    state = make_state(tmp_path)
+@pytest.fixture(scope="module")
+def unchanged_page(tmp_path_factory) -> Iterator[tuple[Path, str]]:
+    """(state, url): one page on one stored state for the tests that only read it or are
+    refused every write (a server's stop is 0.2 s of uvicorn's ticks; each test had its own).
+    The refused writes assert that the state stays as it is."""
+    state = make_state(tmp_path_factory.mktemp("unchanged"))
     with page_server(state) as (url, _):
-        history = http(url + "api/history")
-        alarms = http(url + "api/alarms")
+        yield state, url
+
+
+def test_history_and_alarms_are_byte_for_byte_the_command_line(cli, unchanged_page):
+    state, url = unchanged_page
+    history = http(url + "api/history")
+    alarms = http(url + "api/alarms")
     assert history.status == 200 and history.headers["content-type"] == "application/json"
     assert history.body.decode() == cli("history", "--state", state, "--json").stdout
     assert alarms.body.decode() == cli("alarm", "list", "--state", state, "--all", "--json").stdout
@@ -35,21 +46,20 @@ def test_history_and_alarms_are_byte_for_byte_the_command_line(cli, tmp_path):
     None, "", "Bearer", "Bearer wrong-token", "Basic {token}", "{token}", "Bearer {token}x",
     "Bearer {short}",
 ])
-def test_writes_without_the_token_answer_401_and_change_nothing(tmp_path, authorization):
-    state = make_state(tmp_path)
-    with page_server(state) as (url, _):
-        token = token_of(state)
-        before = http(url + "api/alarms").body
-        files = sorted(p.name for p in (state / "alarms").iterdir())
-        headers = {} if authorization is None else {
-            "Authorization": authorization.format(token=token, short=token[:-1])}
-        body = {"by": "eve", "cause": "gauge dirty", "action": "gauge cleaned"}
-        for path in ("api/alarms/1/ack", "api/alarms/2/ack", "api/resume"):
-            answer = http(url + path, method="POST", body=body, headers=headers)
-            assert answer.status == 401, path
-            assert "token" in answer.json()["error"]
-        assert http(url + "api/alarms").body == before
-        assert sorted(p.name for p in (state / "alarms").iterdir()) == files
+def test_writes_without_the_token_answer_401_and_change_nothing(unchanged_page, authorization):
+    state, url = unchanged_page
+    token = token_of(state)
+    before = http(url + "api/alarms").body
+    files = sorted(p.name for p in (state / "alarms").iterdir())
+    headers = {} if authorization is None else {
+        "Authorization": authorization.format(token=token, short=token[:-1])}
+    body = {"by": "eve", "cause": "gauge dirty", "action": "gauge cleaned"}
+    for path in ("api/alarms/1/ack", "api/alarms/2/ack", "api/resume"):
+        answer = http(url + path, method="POST", body=body, headers=headers)
+        assert answer.status == 401, path
+        assert "token" in answer.json()["error"]
+    assert http(url + "api/alarms").body == before
+    assert sorted(p.name for p in (state / "alarms").iterdir()) == files
     with Store(state) as store:
         assert [a.acked_at for a in store.alarms()] == [None, None]
         assert [a.id for a in store.holding()] == [1]
@@ -104,13 +114,12 @@ def test_the_token_file_is_made_once_with_mode_0600(tmp_path):
     assert stat.S_IMODE(path.stat().st_mode) == 0o600
 
 
-def test_every_response_carries_the_strict_headers(tmp_path):
-    state = make_state(tmp_path)
-    with page_server(state) as (url, _):
-        answers = {path: http(url + path) for path in (
-            "", "static/operator.js", "static/chart.js", "static/ncpost.css", "api/history",
-            "api/alarms", "no/such/page")}
-        answers["401"] = http(url + "api/resume", method="POST", body={})
+def test_every_response_carries_the_strict_headers(unchanged_page):
+    _, url = unchanged_page
+    answers = {path: http(url + path) for path in (
+        "", "static/operator.js", "static/chart.js", "static/ncpost.css", "api/history",
+        "api/alarms", "no/such/page")}
+    answers["401"] = http(url + "api/resume", method="POST", body={})
     for path, answer in answers.items():
         assert answer.headers["content-security-policy"] == CSP, path
         assert answer.headers["x-content-type-options"] == "nosniff", path
@@ -124,14 +133,13 @@ def test_every_response_carries_the_strict_headers(tmp_path):
     assert answers["no/such/page"].status == 404
 
 
-def test_on_loopback_only_loopback_host_names_are_answered(tmp_path):
+def test_on_loopback_only_loopback_host_names_are_answered(unchanged_page):
     """A DNS-rebinding page would send its own host name: refused."""
-    state = make_state(tmp_path)
-    with page_server(state) as (url, _):
-        port = url.rsplit(":", 1)[1].strip("/")
-        assert http(url + "api/history", headers={"Host": "evil.example"}).status == 400
-        assert http(url + "api/history", headers={"Host": f"evil.example:{port}"}).status == 400
-        assert http(url + "api/history", headers={"Host": f"localhost:{port}"}).status == 200
+    _, url = unchanged_page
+    port = url.rsplit(":", 1)[1].strip("/")
+    assert http(url + "api/history", headers={"Host": "evil.example"}).status == 400
+    assert http(url + "api/history", headers={"Host": f"evil.example:{port}"}).status == 400
+    assert http(url + "api/history", headers={"Host": f"localhost:{port}"}).status == 200
 
 
 def test_events_bring_a_new_decision_within_a_second(tmp_path):
