@@ -11,7 +11,7 @@ from decimal import Decimal
 from pathlib import Path
 
 import pytest
-from support.run import ROOT, run_ncpost
+from support.run import ROOT
 
 from ncpost.loop.store import (
     MAIN,
@@ -45,7 +45,7 @@ def test_the_old_state_is_version_3() -> None:
         db.close()
 
 
-def test_a_version_3_state_migrates_to_main_and_keeps_its_history(old_state: Path) -> None:
+def test_a_version_3_state_migrates_to_main_and_keeps_its_history(old_state: Path, cli) -> None:
     before = json.loads((OLD / "history_v3.json").read_text())
     alarms_before = json.loads((OLD / "alarms_v3.json").read_text())
     with Store(old_state) as store:
@@ -62,7 +62,7 @@ def test_a_version_3_state_migrates_to_main_and_keeps_its_history(old_state: Pat
         assert store.remeasured() == store.remeasured(feature=MAIN) != []
         assert store.final_decisions(feature="od1") == []
     # and through the command line: every object says its feature
-    done = run_ncpost("history", "--state", str(old_state), "--json")
+    done = cli("history", "--state", old_state, "--json")
     assert done.returncode == 0, done.stderr
     assert json.loads(done.stdout) == [{**row, "feature": MAIN} for row in before]
 

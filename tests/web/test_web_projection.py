@@ -155,12 +155,23 @@ FIELDS = st.dictionaries(st.sampled_from(["by", "cause", "action", "note", "othe
                          JSON | ANY_TEXT, max_size=5)
 
 
-@settings(deadline=None)  # asyncio.run per example; slow under load
+def finished(coroutine):
+    """The value of a coroutine that never waits on anything (the body comes whole from
+    `receive`): run to its end without an event loop, which asyncio.run made anew for each
+    example (a second of the fast subset)."""
+    try:
+        coroutine.send(None)
+    except StopIteration as done:
+        return done.value
+    coroutine.close()
+    raise AssertionError("the body check waited on something")
+
+
+@settings(deadline=None)
 @given(st.one_of(FIELDS, JSON, st.binary(max_size=40).map(lambda b: ("raw", b))))
 def test_a_write_body_is_accepted_whole_or_refused_with_a_reason(body):
     """Whatever a client sends, the body check gives clean fields or a BadRequest, never
     another exception (which would be a 500)."""
-    import asyncio
     import json as json_module
 
     from starlette.requests import Request
@@ -174,7 +185,7 @@ def test_a_write_body_is_accepted_whole_or_refused_with_a_reason(body):
 
     request = Request({"type": "http", "method": "POST", "headers": []}, receive)
     try:
-        fields = asyncio.run(_body(request, ("by", "cause", "action")))
+        fields = finished(_body(request, ("by", "cause", "action")))
     except BadRequest as exc:
         assert str(exc)
         return
