@@ -3,14 +3,20 @@ middle, restarted, the service killed with SIGKILL: every decision arrives, in o
 
 from __future__ import annotations
 
-import json
 import signal
 from decimal import Decimal
 from pathlib import Path
 
 import pytest
 from support.plant import Subscriber, broker_in, distinct, feed, plant_profile
-from support.service import Serve, history, ncpost, record_text, wait_until, write_record
+from support.service import (
+    Serve,
+    alarm_list,
+    history,
+    record_text,
+    wait_until,
+    write_record,
+)
 
 from ncpost.errors import BadInput
 from ncpost.plant.mqtt import Broker, parse_url
@@ -52,9 +58,7 @@ def expected_messages(state: Path, machine: str = "g1") -> list[dict]:
 
 
 def alarms(state: Path, *flags: str) -> list[dict]:
-    done = ncpost("alarm", "list", "--state", str(state), "--json", *flags)
-    assert done.returncode == 0, done.stderr
-    return json.loads(done.stdout)
+    return alarm_list(state, show_all="--all" in flags)
 
 
 @pytest.mark.slow

@@ -281,6 +281,12 @@ def history(state: Path) -> list[dict]:
         return json.loads(json.dumps(store.history()))
 
 
+def alarm_list(state: Path, *, show_all: bool = False) -> list[dict]:
+    """What `ncpost alarm list --state STATE --json [--all]` prints, read in this process."""
+    with Store(state, create=False, check=True) as store:
+        return json.loads(json.dumps([a.to_dict() for a in store.alarms(open_only=not show_all)]))
+
+
 def program_header(path: Path) -> tuple[int, Decimal, Decimal, str] | None:
     try:
         text = path.read_text()
@@ -415,6 +421,7 @@ def start_intake(root: Path, clock: Callable[[], float] = time.monotonic,
 
 
 __all__ = ["HEADER", "MASTER", "X_WORD", "Ground", "InProcessService", "Intake", "Missing",
+           "alarm_list",
            "Serve", "emulated_gauge", "feed_killing", "grind", "history", "ncpost",
            "program_header",
            "record_text", "rejected_text", "start_intake", "uncompensated", "wait_until",

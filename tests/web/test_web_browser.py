@@ -8,7 +8,6 @@ NCPOST_SCREENSHOT=1 also writes the page's screenshot to docs/operator-page.png 
 from __future__ import annotations
 
 import io
-import json
 import os
 import queue
 import shutil
@@ -20,7 +19,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 from support.run import ROOT
-from support.service import Serve, ncpost, wait_until, write_profile
+from support.service import Serve, alarm_list, ncpost, wait_until, write_profile
+from support.service import history as stored_history
 from support.web import add_part, free_port, http, page_server
 
 from ncpost.gauge.emulator import Emulator, Fault, Part
@@ -85,8 +85,7 @@ class Loop:
         self.emulator.close()
 
     def alarms(self) -> list[dict]:
-        return json.loads(ncpost("alarm", "list", "--state", str(self.state), "--all",
-                                 "--json").stdout)
+        return alarm_list(self.state, show_all=True)
 
 
 def send_and_time(page, loop: Loop, value: str, part: int) -> float:
@@ -211,8 +210,7 @@ def test_the_operator_page_live_with_the_service(tmp_path, chromium):
             stored = next(a for a in loop.alarms() if a["id"] == alarm_id)
             assert stored["resumed_by"] == "anna"
             latencies.append(send_and_time(page, loop, "9.4440", 13))
-            history = json.loads(ncpost("history", "--state", str(loop.state),
-                                        "--json").stdout)
+            history = stored_history(loop.state)
             assert history[-1]["part"] == 13 and history[-1]["action"] in ("compensate",
                                                                              "limit")
 
