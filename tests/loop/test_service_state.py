@@ -12,7 +12,6 @@ from pathlib import Path
 import pytest
 from support.service import (
     Serve,
-    ncpost,
     program_header,
     record_text,
     wait_until,
@@ -61,7 +60,7 @@ def break_state(root: Path, how: str, backup: Path, other: Path) -> None:
 @pytest.mark.parametrize("how", ["empty_db", "missing_folder", "other_machine", "older_backup"])
 @pytest.mark.parametrize("command", ["adopt", "reset"])
 def test_a_state_that_does_not_explain_the_job_program_holds_until_adopt_or_reset(
-        tmp_path: Path, how: str, command: str) -> None:
+        tmp_path: Path, cli, how: str, command: str) -> None:
     root = tmp_path / "shop"
     profile = write_profile(root, service={"hold_on": []})
     job, state = root / "jobs" / "O1234.nc", root / "state"
@@ -92,9 +91,10 @@ def test_a_state_that_does_not_explain_the_job_program_holds_until_adopt_or_rese
         (held,) = wait_until(lambda: decisions(serve, 4), what="part 4's decision")
         assert held["action"] == "hold" and job.read_bytes() == before  # nothing dropped
 
-        done = ncpost("resume", "--state", str(state))  # a plain resume does not settle it
+        # the operator's commands, in this process, on the state the running service holds
+        done = cli("resume", "--state", state)  # a plain resume does not settle it
         assert done.returncode == 0 and "state_mismatch" in done.stdout
-        done = ncpost("state", command, "--state", str(state))
+        done = cli("state", command, "--state", state)
         assert done.returncode == 0, done.stderr
         if command == "reset":  # the job folder gets the master without shift at once
             wait_until(lambda: program_header(job)[1] == 0, what="the reset's program")
