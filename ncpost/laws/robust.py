@@ -54,6 +54,22 @@ Why this shape (docs/bench.md has the measured figures):
   on the fresh draws (docs/bench.md) fewer too. `--param dead_band=0.003` is the profile's band
   again.
 
+- Process events: after a dressing the size goes back to its fresh level (the mean size two
+  parts after the earlier dressings and the start), the wear rate kept; after a wheel change or
+  a restart the process is new, the bank is seeded again by the next reading, the learned gain
+  kept, and the program goes back to the master's, as before the first part (nothing is known
+  of the new process; the old one's compensation would only limit, through c_max, how far the
+  part after the first new reading can be moved: on `restart` it cost the second cold part).
+- Resets nobody told of. Not told the events, a dressing is a confirmed jump (still off after
+  the re-measure) at least half-way back to the fresh level. Once the law has seen one, the
+  process has shown that its wear is taken away without warning, and it aims `reset_lag`
+  (1.5 um) behind the wear, times how sure the bank is of the wear's direction. At 1 um
+  scatter a 1.5 um offset keeps a part inside a +/-5 um tolerance all but always, and every
+  part ground with the worn-wheel program at the next unannounced dressing is 1.5 um closer
+  (`wheel_wear__queue=2` not told: 4 bad parts instead of 6; fresh draws 2377 instead of 2418;
+  at 2 um scatter it costs: 7254 against 7213). Told of any event, the plant announces its
+  dressings and the law does not lag.
+
 It keeps every machine guarantee of the base: c_max per part, com_limit, X resolution,
 deterministic, and its state (nine floats per filter and one weight each) saves and restores
 exactly.
@@ -152,6 +168,9 @@ class Robust(Law):
         "dead_band": Param(0.0, "robust's own dead band: no change while |E| <= it, mm; "
                            "used instead of the profile's law.e_lim, never wider; 0: none",
                            ge=0),
+        "reset_lag": Param(0.0015, "after an unannounced reset of the wear (a confirmed jump back "
+                           "to the fresh level), aim this far behind the wear, mm; 0: never",
+                           ge=0),
         "dress_sd": Param(0.002, "how well a dressing re-references the wheel: the size after "
                           "it, 1 sigma around the sizes after the earlier ones, mm", gt=0),
     }
@@ -161,7 +180,10 @@ class Robust(Law):
     # after each dressing or start, and how many starts it averages; since: parts learned
     # since the last dressing or start; gain: the learned gain and its variance, kept across a
     # wheel change or restart (the axis has not changed)
-    STATE = ("bank", "weights", "learn_from", "fresh", "fresh_count", "since", "gain")
+    # resets: the unannounced resets seen (jumps back to the fresh level nobody told of);
+    # told: whether any process event has been told (then dressings are announced)
+    STATE = ("bank", "weights", "learn_from", "fresh", "fresh_count", "since", "gain", "resets",
+             "told")
 
     def reset_state(self) -> None:
         self.bank: list[Filter] | None = None
@@ -171,6 +193,8 @@ class Robust(Law):
         self.fresh_count = 0
         self.since = 0
         self.gain: list[float] | None = None
+        self.resets = 0
+        self.told = False
 
     def dead_band(self) -> float:
         """Its own, and never wider than the profile's: the filters already weigh the noise."""
@@ -215,14 +239,17 @@ class Robust(Law):
                     f"{measured - nu:.6g} (> {self.params['gate']:g} sigma = {limit:.4f})")
         return None
 
-    def _learn(self, measured: float, applied: float) -> tuple[list[Filter], list[float]]:
+    def _learn(self, measured: float, applied: float
+               ) -> tuple[list[Filter], list[float], bool]:
+        """The bank after this reading, its weights, and whether the reading was a jump (still
+        off after the re-measure)."""
         p = self.params
         if self.bank is None:
             g, var_g = self.gain or (p["g"], p["g_sd"] ** 2)
             models = self.models()
             bank = [[measured - g * applied, 0.0, g, p["noise"] ** 2, 0.0, 0.0,
                      (p["rate_sd"] if t else 0.0) ** 2, 0.0, var_g] for _, t in models]
-            return bank, [1 / len(bank)] * len(bank)
+            return bank, [1 / len(bank)] * len(bank), False
         jumped = self._screen(measured, 0.0, applied) is not None
         bounds = (min(p["g"] / 4, p["g"] * 4), max(p["g"] / 4, p["g"] * 4))
         bank, logs = [], []
@@ -233,11 +260,13 @@ class Robust(Law):
         top = max(logs)
         raw = [math.exp(x - top) for x in logs]
         total = sum(raw)
-        return bank, [x / total for x in raw]
+        return bank, [x / total for x in raw], jumped
 
     def _aim(self, bank: list[Filter], weights: list[float]) -> tuple[float, str] | None:
         """The cautious compensation for the next part, or None if the numbers broke."""
         size, gain, vg, c = _mixture(bank, weights)
+        if self.resets and not self.told:
+            size -= self._lag(bank, weights)
         u = (gain * (self.settings.desired - size) - c) / (gain * gain + vg)
         numbers = (u, size, gain, vg, c, *weights, *(x for f in bank for x in f))
         if not all(math.isfinite(v) for v in numbers):
@@ -246,10 +275,29 @@ class Robust(Law):
         return u, (f"size {size:.6g} mm uncompensated, gain {gain:.3g} +/- {math.sqrt(vg):.2g}, "
                    f"drift weights {shares}")
 
+    def _a_reset(self, before: tuple[float, ...] | None, after: float) -> bool:
+        """A jump at least half-way back to where the process started (its fresh level), not
+        told of: a dressing nobody announced. Once events are told, dressings are too."""
+        if self.told or before is None or self.fresh is None:
+            return False
+        return abs(after - self.fresh) < abs(before[0] - self.fresh) / 2
+
+    def _lag(self, bank: list[Filter], weights: list[float]) -> float:
+        """`reset_lag` in the direction of the wear, times how sure the bank is of that
+        direction (P(rate > 0) - P(rate < 0) under its Gaussian)."""
+        rate = sum(w * f[1] for f, w in zip(bank, weights, strict=True))
+        var = sum(w * (f[6] + (f[1] - rate) ** 2) for f, w in zip(bank, weights, strict=True))
+        sure = math.erf(rate / math.sqrt(2 * var)) if var > 0 else 0.0
+        return self.params["reset_lag"] * sure
+
     def _propose(self, measured: float, error: float, applied: float) -> tuple[float, str]:
         if self._before_event():
             return self.current, f"ground before the event at part {self.learn_from}: not learned"
-        bank, weights = self._learn(measured, applied)
+        before = self.estimate()
+        bank, weights, jumped = self._learn(measured, applied)
+        if jumped and self._a_reset(before, _mixture(bank, weights)[0]):
+            self.resets += 1
+            self.since = -1  # the fresh level is learned again, from the next two parts
         aim = self._aim(bank, weights)
         if aim is None:
             return float("nan"), "the filters cannot use this reading"
@@ -267,6 +315,7 @@ class Robust(Law):
         (the wear is gone, its rate stays) and is re-learned fast; after a wheel change or a
         restart the process is new but for the axis gain; a new batch may jump."""
         self.learn_from = part
+        self.told = True
         if self.bank is None:
             return self.current, f"{kind} before any part: nothing learned yet"
         p = self.params
@@ -275,7 +324,8 @@ class Robust(Law):
             self.gain = [gain, var_g]
             self.bank, self.weights, self.fresh, self.fresh_count = None, [], None, 0
             self.since = 0
-            return self.current, f"{kind}: a new process, learned again from the next part"
+            # knowing nothing of the new process, as before the first part: the master program
+            return 0.0, f"{kind}: a new process, the master program until the next part"
         jump = p["dress_sd"] ** 2
         bank = []
         for f in self.bank:

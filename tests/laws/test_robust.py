@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import math
 import random
+from decimal import Decimal
 
 import pytest
 from hypothesis import given, settings
@@ -36,7 +37,8 @@ def test_registered_with_documented_defaults() -> None:
     assert law.name == "robust" and type(law) is Robust
     assert law.params == {"noise": 0.001, "drift": 0.001, "spread": 3.0, "filters": 3.0,
                           "forget": 0.9, "g": 1.0, "g_sd": 0.9, "gate": 3.0, "trend": 0.00005,
-                          "rate_sd": 0.0005, "dead_band": 0.0, "dress_sd": 0.002}
+                          "rate_sd": 0.0005, "dead_band": 0.0, "reset_lag": 0.0015,
+                          "dress_sd": 0.002}
     # three random-walk filters and a fourth with the slowest drift that also follows a rate
     assert law.drifts() == pytest.approx([0.001 / 3, 0.001, 0.003, 0.001 / 3])
     assert [t for _, t in law.models()] == [0.0, 0.0, 0.0, 0.00005]
@@ -161,7 +163,7 @@ def test_state_is_plain_json_and_exact() -> None:
     replay(series([9.431, 9.4412, 9.4387, 9.452, 9.4355]), law, gain=1.7)
     state = law.state()
     assert set(state["own"]) == {"bank", "weights", "learn_from", "fresh", "fresh_count", "since",
-                                 "gain"}
+                                 "gain", "resets", "told"}
     assert len(state["own"]["bank"]) == 4 and len(state["own"]["weights"]) == 4
     assert all(len(f) == 9 for f in state["own"]["bank"])
     text = json.dumps(state)
@@ -252,17 +254,24 @@ def test_parts_ground_before_the_dressing_are_not_learned() -> None:
 
 
 @pytest.mark.parametrize("kind", [EventKind.WHEEL_CHANGE, EventKind.RESTART])
-def test_a_new_wheel_or_a_restart_is_a_new_process_but_for_the_gain(kind) -> None:
-    law = Robust(SETTINGS)
-    result, law = run([DESIRED + 0.004] * 20, {}, law)
+@pytest.mark.parametrize("offset", [0.004, -0.006, 0.014])
+def test_a_new_wheel_or_a_restart_is_a_new_process_but_for_the_gain(kind, offset) -> None:
+    """The bank and the fresh level are dropped, the gain kept; and the program goes back to
+    the master's (as before the first part: nothing is known of the new process), within
+    c_max of the one running."""
+    result, law = run([DESIRED + offset] * 25, {})
     gain_before = law.estimate()[1:3]
     running = law.current
-    outcome = law.event(kind, part=21)
-    assert outcome.compensation_next == running and law.bank is None
-    assert law.fresh is None
-    law.update(DESIRED - 0.010, running, part=21)  # the first reading seeds the bank again
+    assert abs(running + offset) < 0.001  # it had learned the old process
+    outcome = law.event(kind, part=26)
+    step = SETTINGS.c_max
+    assert outcome.compensation_next == pytest.approx(
+        0.0 if abs(running) <= step else running + math.copysign(step, -running))
+    assert law.bank is None and law.fresh is None
+    applied = outcome.compensation_next
+    law.update(DESIRED - 0.010, applied, part=26)  # the first reading seeds the bank again
     size, gain, var_gain, _ = law.estimate()
-    assert size == pytest.approx(DESIRED - 0.010 - gain * running)
+    assert size == pytest.approx(DESIRED - 0.010 - gain * applied)
     assert (gain, var_gain) == pytest.approx(gain_before)
 
 
@@ -287,3 +296,46 @@ def test_events_survive_a_restart_of_the_service() -> None:
     assert ground_with(True) == never_stopped
     # the dressings moved the program before the dressed part (the events were used)
     assert all(never_stopped[k] != never_stopped[k - 1] for k in events)
+
+
+# --- resets nobody told of ---------------------------------------------------------------------
+def mean_error(result, parts: range) -> float:
+    return sum(float(result.rows[k].error) for k in parts) / len(parts)
+
+
+@pytest.mark.parametrize("queue", [0, 1, 2])
+def test_after_an_unannounced_reset_it_aims_behind_the_wear(queue) -> None:
+    """Not told, a dressing is a confirmed jump back to where the process started. Once it has
+    seen one, the law aims `reset_lag` behind the wear (times how sure it is of the wear's
+    direction), so the parts ground with the worn-wheel program at the next one are closer."""
+    dims, _ = sawtooth([0.0, 0.0, 0.0], 35, 0.00025)
+    lagging, law = run(dims, {}, queue=queue)
+    plain, flat = run(dims, {}, Robust(SETTINGS, reset_lag=0), queue=queue)
+    assert law.resets == flat.resets == 2  # both dressings seen for what they are
+    # before the first one: nothing seen, the same programs
+    assert [r.compensation for r in lagging.rows[:36]] == [r.compensation for r in plain.rows[:36]]
+    # after it: 0.9-1.5 um further behind the wear (it makes parts bigger: the error is negative)
+    behind = mean_error(lagging, range(50, 70)) - mean_error(plain, range(50, 70))
+    assert -0.0015 <= behind <= -0.0009
+    # so the part at the second dressing and those queued behind it are closer by about that
+    assert all(abs(lagging.rows[k].error) < abs(plain.rows[k].error) - Decimal("0.0008")
+               for k in range(70, 71 + queue))
+
+
+def test_told_of_the_events_it_never_lags() -> None:
+    """A plant that announces events announces its dressings: nothing to hedge against."""
+    dims, events = sawtooth([0.0, 0.0, 0.0], 35, 0.00025)
+    told, law = run(dims, events, queue=1)
+    same, _ = run(dims, events, Robust(SETTINGS, reset_lag=0), queue=1)
+    assert law.told and law.resets == 0
+    assert told.rows == same.rows
+
+
+@pytest.mark.parametrize("jump", [0.010, -0.010, 0.006, -0.016])
+def test_a_jump_away_from_where_it_started_is_no_reset(jump) -> None:
+    """A new set-up or a cold start moves the size away from its fresh level: it is corrected
+    as a jump, and it is no reason to lag."""
+    dims = [DESIRED + 0.001] * 30 + [DESIRED + 0.001 + jump] * 30
+    result, law = run(dims, {})
+    assert law.resets == 0
+    assert all(r.in_tolerance for r in result.rows[32:])  # c_max: 10 um a part

@@ -46,10 +46,10 @@ WITH_EVENTS = {
     2.0: _counts("0 2 1 0 1 1 1 1 12 0 0 1 3"),
 }
 PLAIN = {
-    None: _counts("0 2 1 0 2 2 3 1 7 0 3 2 6"),
-    0.5: _counts("0 1 2 0 2 3 3 3 11 1 5 3 7"),
-    1.0: _counts("0 2 1 0 2 2 2 2 7 0 3 2 6"),
-    2.0: _counts("0 2 1 0 1 1 1 1 12 0 3 2 6"),
+    None: _counts("0 2 1 0 2 2 3 1 7 0 3 2 4"),
+    0.5: _counts("0 1 2 0 2 3 3 3 11 1 5 3 5"),
+    1.0: _counts("0 2 1 0 2 2 2 2 7 0 3 2 4"),
+    2.0: _counts("0 2 1 0 1 1 1 1 12 0 3 2 5"),
 }
 BOUNDS = {
     None: _counts("0 2 1 0 2 1 2 1 9 0 3 2 6"),
@@ -70,21 +70,18 @@ TOTALS = {
 }
 # where robust told the events has more bad parts than the best peer: (robust, best peer)
 MORE_WITH_EVENTS = {
-    # paper_impulse: provably unavoidable together with paper_step's 1 (docs/bench.md)
+    # paper_impulse: provably unavoidable together with paper_step's 1 (docs/bench.md);
+    # restart: the second cold part needs a full c_max move on the first cold reading, which the
+    # gain robust learned in the warm stretch (1.93, closed-loop bias; true 1) does not allow
     None: {"paper_impulse": (2, 1), "restart": (2, 1)},
     0.5: {},
     1.0: {"paper_impulse": (2, 1), "restart": (2, 1)},
     2.0: {},
 }
-# the same for robust not told the events; wheel_wear__queue=2: the three parts ground with the
-# worn-wheel program at each dressing, which a law that follows the wear cannot save (the
-# causal bound has 6 there too; smtilc's 4 come from lagging the wear inside its dead band)
-MORE_PLAIN = {
-    None: MORE_WITH_EVENTS[None] | {"wheel_wear__queue=2": (6, 4)},
-    0.5: {"wheel_wear__queue=2": (7, 6)},
-    1.0: MORE_WITH_EVENTS[1.0] | {"wheel_wear__queue=2": (6, 4)},
-    2.0: MORE_WITH_EVENTS[2.0],
-}
+# the same for robust not told the events: wheel_wear__queue=2 is no longer here (6 against
+# smtilc's 4 before robust aimed behind the wear after an unannounced reset; now 4, the causal
+# bound 6)
+MORE_PLAIN = MORE_WITH_EVENTS
 
 
 @pytest.fixture(scope="module")
@@ -137,6 +134,8 @@ def test_no_more_bad_parts_than_the_best_peer_except_where_documented(results, g
             if robust[name] > best:
                 worse[name] = (robust[name], best)
         assert worse == pinned
+    # the goal not told: within one part of the best peer on every scenario
+    assert all(robust - best <= 1 for robust, best in MORE_PLAIN[gain].values())
     # told the events, on the eventful scenarios: only the restart, by one part (the part
     # before the restart sat 1.2 um higher than the peers', and the first correction is c_max)
     worse_eventful = {n: v for n, v in MORE_WITH_EVENTS[gain].items() if n in EVENTFUL}
@@ -153,6 +152,6 @@ def test_against_the_causal_bound(results, gain) -> None:
     assert told["wheel_wear"] < bound["wheel_wear"]
     assert sum(told[n] for n in EVENTFUL) < sum(bound[n] for n in EVENTFUL)
     plain, limit = totals(limits)[WITHOUT_EVENTS], totals(limits)[BOUND]
-    # the goal: at most 1.25 times the bound at every gain (at gain 2 exactly: 30 against 24)
+    # the goal: at most 1.25 times the bound at every gain (at gain 2: 29 against 24)
     assert plain <= 1.25 * limit
     assert totals(laws)["robust"] <= 1.25 * limit
