@@ -212,6 +212,9 @@ class Law:
             raise BadInput(f"state is for law '{state.get('law')}', not '{self.name}'")
         self.current = float(state["current"])
         self.parts_seen = int(state["parts_seen"])
+        own = state["own"]
         for key in self.STATE:
-            value = state["own"][key]
+            if key not in own:
+                continue  # saved before the key existed: its starting value (reset_state)
+            value = own[key]
             setattr(self, key, list(value) if isinstance(value, list) else value)

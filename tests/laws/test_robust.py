@@ -339,3 +339,14 @@ def test_a_jump_away_from_where_it_started_is_no_reset(jump) -> None:
     result, law = run(dims, {})
     assert law.resets == 0
     assert all(r.in_tolerance for r in result.rows[32:])  # c_max: 10 um a part
+
+
+def test_a_state_saved_before_resets_were_kept_restores_as_nothing_seen() -> None:
+    """A service upgraded mid-batch: the saved state has no `resets` or `told` yet."""
+    _, law = run([DESIRED + 0.002] * 10, {})
+    old = json.loads(json.dumps(law.state()))
+    for key in ("resets", "told"):
+        del old["own"][key]
+    again = law_from_state(old)
+    assert (again.resets, again.told) == (0, False)
+    assert again.update(DESIRED + 0.001, part=11) == law.update(DESIRED + 0.001, part=11)
