@@ -23,6 +23,7 @@ from ncpost.gcode import ENCODING, ERRORS, header_comment, program_filename, rew
 from ncpost.gcode.engine import rewrite_pieces  # what rewrite_file streams: multi-line runs
 from ncpost.laws import dec
 from ncpost.loop.alarms import AlarmKind, clear_alarms, raise_alarm
+from ncpost.loop.decide import event_program_row
 from ncpost.loop.events import DecisionMade, DropFailed, Event, ProgramDropped
 from ncpost.loop.master import (
     MasterCopy,
@@ -35,6 +36,7 @@ from ncpost.loop.master import (
 from ncpost.loop.sinks import Retry
 from ncpost.loop.statecheck import baseline, set_reset_program
 from ncpost.loop.store import DecisionRow, DropStatus, NewAlarm, Store
+from ncpost.process_events import MAX_PART
 from ncpost.profile import Profile
 
 # cleared once a good master is in
@@ -43,13 +45,27 @@ Body = Callable[[], list[Event]]  # the writes of one transaction; returns what 
 Transaction = Callable[[Body], None]  # runs a body in the loop's one transaction, publishes
 
 
-def feature_rows(store: Store, profile: Profile, decision: DecisionRow
+def feature_rows(store: Store, profile: Profile, *decisions: DecisionRow
                  ) -> dict[str, DecisionRow | None]:
-    """With features: each program feature's current decision, `decision` for its own (the
-    newest final decision of each other one; None: none yet, offset 0)."""
-    return {name: decision if name == decision.feature
-            else store.latest_decision(final=True, feature=name)
+    """With features: each program feature's current decision, `decisions` for their own
+    features (of each other one what its program carries now; None: none yet, offset 0)."""
+    own = {row.feature: row for row in decisions}
+    return {name: own[name] if name in own else current_row(store, profile, name)
             for name in program_features(profile)}
+
+
+def current_row(store: Store, profile: Profile, feature: str) -> DecisionRow | None:
+    """What the job folder's program carries for `feature`: its newest final decision, or the
+    program a process event dropped since (a dressing's compensation stays in force when
+    another feature's decision drops the next program)."""
+    last = store.latest_decision(final=True, feature=feature)
+    if last is None:
+        return None
+    since = store.dropped_event_row(last.id, MAX_PART, feature=feature)
+    if since is None:
+        return last
+    part, compensation = since
+    return event_program_row(last, part, compensation, profile.process.queue)
 
 
 def feature_program(profile: Profile, master: MasterCopy,
@@ -151,11 +167,19 @@ class Dropper:
         self.retry = Retry(svc.drop_retry_min, svc.drop_retry_max)
         self._retry_at: float | None = None  # on `clock`: when to try the job folder again
         self._backoff = self.retry.first
+        self._settling = False  # the master was still settling at the last look
+        self._ready: str | None = None  # the sha256 of the master last said to be ready
+        # the features whose decisions this program carries (None: every one); the others
+        # have outputs of their own (ncpost.outputs.sinks)
+        self.features: tuple[str, ...] | None = None
+
+    def carries(self, feature: str) -> bool:
+        return self.features is None or feature in self.features
 
     # --- the sink ------------------------------------------------------------------------------
     def handle(self, events: Sequence[Event], store: Store) -> None:
-        if any(isinstance(e, DecisionMade) for e in events):
-            latest = store.latest_decision()
+        if any(isinstance(e, DecisionMade) and self.carries(e.feature) for e in events):
+            latest = store.latest_decision(features=self.features)
             if latest is not None and latest.drop_status == DropStatus.PENDING:
                 self.drop(latest)
 
@@ -167,12 +191,14 @@ class Dropper:
         if not force and (self._retry_at is None or self.clock() < self._retry_at):
             return
         self._retry_at = None
-        latest = self.store.latest_decision(final=True)
+        latest = self.store.latest_decision(final=True, features=self.features)
         if latest is not None and latest.drop_status in (DropStatus.PENDING,
                                                          DropStatus.REFUSED):
             self.drop(latest)
-        elif any(self.store.uncleared(kind) for kind in MASTER_ALARMS):
-            self.check_master()  # no program waits, but the alarm clears once the master is good
+        elif self._settling or any(self.store.uncleared(kind) for kind in MASTER_ALARMS):
+            # no program waits, but the alarm clears (and `master_ready` is said) once the
+            # master is good
+            self.check_master()
 
     # --- one drop ------------------------------------------------------------------------------
     def _held(self) -> bool:
@@ -208,11 +234,13 @@ class Dropper:
             for row in (rows or {}).values():  # the program carries every feature's offset
                 if row is not None and row.id != decision.id:
                     self.store.set_in_force(row.id, row.compensation_next)
-            self.store.supersede_pending(decision.id)
+            self.store.supersede_pending(decision.id, features=self.features)
             return [*self._clear(*MASTER_ALARMS, AlarmKind.JOBS_UNWRITABLE),
                     ProgramDropped(decision.part, name, sha, str(decision.offset_next), ms)]
 
         self.transaction(body)
+        self._settling = False
+        self._say_ready(copy)
         self._retry_at = None
         self._backoff = self.retry.first
 
@@ -226,7 +254,7 @@ class Dropper:
             if kind == AlarmKind.MASTER_REFUSED:
                 events += self._clear(AlarmKind.MASTER_CHANGING)  # settled, but refused
             self.store.set_drop(decision.id, status)
-            self.store.supersede_pending(decision.id)
+            self.store.supersede_pending(decision.id, features=self.features)
             events += self._raise(kind, why, decision.part)
             shown_wait = round(wait, 3) if retry_in is not None else wait
             return [*events, DropFailed(decision.part, kind, why, shown_wait)]
@@ -243,28 +271,39 @@ class Dropper:
         try:
             copy = self.master.copy(self.profile)
         except MasterUnsettled as exc:
-            self.log("master_settling", detail=str(exc))
+            if not self._settling:
+                self.log("master_settling", detail=str(exc))
+            self._settling = True
             self._retry_at = self.clock() + exc.wait
             return
         except MasterRefused as exc:
             why: str | None = str(exc)
         else:
             why = refusal(self.profile, copy)
+        self._settling = False
         if why is None:
             self._backoff = self.retry.first
             self.transaction(lambda: self._clear(*MASTER_ALARMS))
+            self._say_ready(copy)
             return
         self.transaction(lambda: [*self._clear(AlarmKind.MASTER_CHANGING),  # settled, refused
                                   *self._raise(AlarmKind.MASTER_REFUSED, why, None)])
         self._retry_at = self.clock() + self._backoff
         self._backoff = self.retry.after(self._backoff)
 
+    def _say_ready(self, copy: MasterCopy) -> None:
+        """`master_ready`, once per master content: complete, settled, programs are made from
+        it (what a user who copied a new master, and the demo, wait for)."""
+        if copy.sha256 != self._ready:
+            self._ready = copy.sha256
+            self.log("master_ready", master=str(copy.path), sha256=copy.sha256)
+
     def drop_reset(self) -> None:
         """After `ncpost state reset`: the master without shift into the job folder, once."""
         base = baseline(self.store)
         if base is None or base.source != "reset" or base.program_sha256 is not None:
             return
-        dropped = self.store.latest_dropped()
+        dropped = self.store.latest_dropped(features=self.features)
         if dropped is not None and not base.covers(dropped.id):
             return  # a decision after the reset dropped its own program
         queue = self.profile.process.queue
