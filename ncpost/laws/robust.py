@@ -63,9 +63,10 @@ Why this shape (docs/bench.md has the measured figures):
 - Resets nobody told of. Not told the events, a dressing is a confirmed jump (still off after
   the re-measure) at least half-way back to the fresh level. Once the law has seen one, the
   process has shown that its wear is taken away without warning, and it aims `reset_lag`
-  (1.5 um) behind the wear, times how sure the bank is of the wear's direction. At 1 um
-  scatter a 1.5 um offset keeps a part inside a +/-5 um tolerance all but always, and every
-  part ground with the worn-wheel program at the next unannounced dressing is 1.5 um closer
+  (1.5 um) behind the wear, times how sure the bank is of the wear's direction (about 1.2 um
+  on the suite's wear). At 1 um scatter such an offset keeps a part inside a +/-5 um
+  tolerance all but always, and every part ground with the worn-wheel program at the next
+  unannounced dressing is that much closer
   (`wheel_wear__queue=2` not told: 4 bad parts instead of 6; fresh draws 2377 instead of 2418;
   at 2 um scatter it costs: 7254 against 7213). Told of any event, the plant announces its
   dressings and the law does not lag.
@@ -262,10 +263,12 @@ class Robust(Law):
         total = sum(raw)
         return bank, [x / total for x in raw], jumped
 
-    def _aim(self, bank: list[Filter], weights: list[float]) -> tuple[float, str] | None:
-        """The cautious compensation for the next part, or None if the numbers broke."""
+    def _aim(self, bank: list[Filter], weights: list[float], resets: int = 0
+             ) -> tuple[float, str] | None:
+        """The cautious compensation for the next part, or None if the numbers broke; behind
+        the wear once `resets` unannounced resets have been seen."""
         size, gain, vg, c = _mixture(bank, weights)
-        if self.resets and not self.told:
+        if resets and not self.told:
             size -= self._lag(bank, weights)
         u = (gain * (self.settings.desired - size) - c) / (gain * gain + vg)
         numbers = (u, size, gain, vg, c, *weights, *(x for f in bank for x in f))
@@ -295,13 +298,14 @@ class Robust(Law):
             return self.current, f"ground before the event at part {self.learn_from}: not learned"
         before = self.estimate()
         bank, weights, jumped = self._learn(measured, applied)
-        if jumped and self._a_reset(before, _mixture(bank, weights)[0]):
-            self.resets += 1
-            self.since = -1  # the fresh level is learned again, from the next two parts
-        aim = self._aim(bank, weights)
+        reset = jumped and self._a_reset(before, _mixture(bank, weights)[0])
+        aim = self._aim(bank, weights, self.resets + reset)
         if aim is None:
             return float("nan"), "the filters cannot use this reading"
         self.bank, self.weights = bank, weights
+        if reset:
+            self.resets += 1
+            self.since = -1  # the fresh level is learned again, from the next two parts
         self.since += 1
         if self.since == FRESH_PARTS:
             level = sum(w * f[0] for f, w in zip(bank, weights, strict=True))
