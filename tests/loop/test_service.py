@@ -84,11 +84,12 @@ def test_log_lines_are_json_on_stderr_and_in_the_log_file(tmp_path):
     finally:
         assert serve.stop(signal.SIGINT) == 0
     events = serve.events()
-    assert [e["event"] for e in events] == ["start", "record", "decision", "drop", "signal",
-                                            "stop"]
+    # the checks at start (the master: complete, settled) are logged before `start`
+    assert [e["event"] for e in events] == ["master_ready", "start", "record", "decision",
+                                            "drop", "signal", "stop"]
     assert [json.loads(line) for line in log_file.read_text().splitlines()] == events
-    assert events[2]["part"] == 1 and events[2]["measured"] == 9.4372
-    assert events[4]["signal"] == "SIGINT"
+    assert events[3]["part"] == 1 and events[3]["measured"] == 9.4372
+    assert events[5]["signal"] == "SIGINT"
 
 
 @pytest.mark.slow
