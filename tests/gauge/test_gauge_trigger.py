@@ -231,7 +231,8 @@ def test_a_shipped_request_profile_reads_one_part_per_trigger_not_per_poll(
     state, log = tmp_path / "state", tmp_path / "serve.stderr"
 
     def events(kind: str) -> list[dict[str, Any]]:
-        lines = log.read_text().splitlines() if log.exists() else []
+        # whole lines only: serve may be writing the last one as we read
+        lines = log.read_text().split("\n")[:-1] if log.exists() else []
         return [e for e in map(json.loads, filter(lambda x: x.startswith("{"), lines))
                 if e["event"] == kind]
 

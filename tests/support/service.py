@@ -221,7 +221,9 @@ class Serve:
         if not all_runs:
             text = text.encode()[self._offset:].decode(errors="replace")
         found = []
-        for line in text.splitlines():
+        # only whole lines: the service may be writing the last one as we read (a read of a
+        # regular file can see half of a write in progress: the crash test's one failure)
+        for line in text.split("\n")[:-1]:
             if line.startswith("{"):
                 event = json.loads(line)
                 if kind is None or event["event"] == kind:
