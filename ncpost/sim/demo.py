@@ -259,7 +259,9 @@ class Demo:
         data["nc"]["master"] = master.name
         data["gauge"]["mode"] = "free"  # the grinder triggers each reading, as the machine does
         data["gauge"].pop("trigger", None)  # request mode's trigger (the LinuxCNC profile's)
-        data["service"].update(inbox="inbox", jobs="jobs", state="state")
+        # master_settle 0: the master is the demo's own copy, whole before the service starts;
+        # with the shipped 2 s the demo waited that long for master_ready before part 1
+        data["service"].update(inbox="inbox", jobs="jobs", state="state", master_settle=0.0)
         data["process"]["queue"] = self.queue
         if self.output == "tool-offset":
             master = master.with_name(TOOL_OFFSET_MASTER)
@@ -291,9 +293,8 @@ class Demo:
         from ncpost.controls.linuxcnc.link import LinuxCNCLink
         from ncpost.controls.linuxcnc.sim import HeadlessSim, SimError
 
-        if threading.current_thread() is threading.main_thread():
-            # a terminated demo must still stop its LinuxCNC (it runs in its own session)
-            signal.signal(signal.SIGTERM, lambda *_: sys.exit(128 + signal.SIGTERM))
+        # a terminated demo still stops its LinuxCNC (it runs in its own session): `ncpost
+        # demo` makes SIGTERM unwind like Ctrl-C, through the `closing(sim)` below
         sim = HeadlessSim(self.folder / "linuxcnc")
         try:
             sim.start()

@@ -18,7 +18,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from support.run import ROOT, run_ncpost
+from support.run import ROOT, processes_naming, run_ncpost
 
 from ncpost.cli import checked_offset, command_tree, offset_limit, package_version, run
 from ncpost.errors import BadInput
@@ -327,12 +327,17 @@ def test_a_demo_that_stops_halfway_leaves_no_folder_and_no_service(how: str,
                              "--chart", str(tmp_path / "chart.png")], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
+        # The ready line: printed once the demo's SIGTERM handler is in place (a signal before
+        # it ends the demo by the default action, -15, with its folders left behind)
+        assert demo.stdout is not None
+        ready = demo.stdout.readline()
+        assert ready.startswith("demo folders: "), ready + demo.stderr.read()
+        [folder] = tmp_path.glob("ncpost-demo-*")  # the line may wrap a long path
+        # a part in: the service runs and has decided one (its program in the job folder)
         deadline = time.monotonic() + 60
-        while not list(tmp_path.glob("ncpost-demo-*/state/ncpost.db")):
+        while not list(folder.glob("jobs/*.nc")):
             assert time.monotonic() < deadline and demo.poll() is None
-            time.sleep(0.05)
-        [folder] = tmp_path.glob("ncpost-demo-*")
-        time.sleep(0.5)  # a few parts in
+            time.sleep(0.01)
         if how == "sigterm":
             demo.send_signal(signal.SIGTERM)
         else:
@@ -348,15 +353,3 @@ def test_a_demo_that_stops_halfway_leaves_no_folder_and_no_service(how: str,
         assert demo.returncode == 1 and "ncpost serve stopped (exit -9)" in err
     assert not folder.exists() and not (tmp_path / "chart.png").exists()
     assert processes_naming(folder) == []  # no `ncpost serve` of that demo still running
-
-
-def processes_naming(folder: Path) -> list[int]:
-    """Live processes whose command line names `folder` (the demo's `serve --profile ...`)."""
-    found = []
-    for entry in Path("/proc").iterdir():
-        try:
-            if entry.name.isdigit() and str(folder).encode() in (entry / "cmdline").read_bytes():
-                found.append(int(entry.name))
-        except OSError:
-            pass  # gone meanwhile
-    return found

@@ -173,6 +173,7 @@ def test_an_interval_is_counted_from_the_last_reading_across_reconnects() -> Non
 
 # --- the listener with a real counter on loop:// ------------------------------------------------
 
+@pytest.mark.slow  # holds the line for real (1.5 s)
 def test_the_listener_reads_one_part_per_rising_dsr_however_long_it_is_held(
         tmp_path: Path) -> None:
     port = LoopCounter()
@@ -230,7 +231,8 @@ def test_a_shipped_request_profile_reads_one_part_per_trigger_not_per_poll(
     state, log = tmp_path / "state", tmp_path / "serve.stderr"
 
     def events(kind: str) -> list[dict[str, Any]]:
-        lines = log.read_text().splitlines() if log.exists() else []
+        # whole lines only: serve may be writing the last one as we read
+        lines = log.read_text().split("\n")[:-1] if log.exists() else []
         return [e for e in map(json.loads, filter(lambda x: x.startswith("{"), lines))
                 if e["event"] == kind]
 
