@@ -84,7 +84,7 @@ def test_log_lines_are_json_on_stderr_and_in_the_log_file(tmp_path):
     finally:
         assert serve.stop(signal.SIGINT) == 0
     events = serve.events()
-    # the master (settled at once: master_settle 0) is said ready before the loop starts
+    # the checks at start (the master: complete, settled) are logged before `start`
     assert [e["event"] for e in events] == ["master_ready", "start", "record", "decision",
                                             "drop", "signal", "stop"]
     assert [json.loads(line) for line in log_file.read_text().splitlines()] == events

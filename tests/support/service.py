@@ -221,7 +221,9 @@ class Serve:
         if not all_runs:
             text = text.encode()[self._offset:].decode(errors="replace")
         found = []
-        for line in text.splitlines():
+        # only whole lines: the service may be writing the last one as we read (a read of a
+        # regular file can see half of a write in progress: the crash test's one failure)
+        for line in text.split("\n")[:-1]:
             if line.startswith("{"):
                 event = json.loads(line)
                 if kind is None or event["event"] == kind:
@@ -279,6 +281,12 @@ def history(state: Path) -> list[dict]:
     start-up per call was most of a LinuxCNC serve test's time)."""
     with Store(state, create=False, check=True) as store:
         return json.loads(json.dumps(store.history()))
+
+
+def alarm_list(state: Path, *, show_all: bool = False) -> list[dict]:
+    """What `ncpost alarm list --state STATE --json [--all]` prints, read in this process."""
+    with Store(state, create=False, check=True) as store:
+        return json.loads(json.dumps([a.to_dict() for a in store.alarms(open_only=not show_all)]))
 
 
 def program_header(path: Path) -> tuple[int, Decimal, Decimal, str] | None:
@@ -415,6 +423,7 @@ def start_intake(root: Path, clock: Callable[[], float] = time.monotonic,
 
 
 __all__ = ["HEADER", "MASTER", "X_WORD", "Ground", "InProcessService", "Intake", "Missing",
+           "alarm_list",
            "Serve", "emulated_gauge", "feed_killing", "grind", "history", "ncpost",
            "program_header",
            "record_text", "rejected_text", "start_intake", "uncompensated", "wait_until",
