@@ -1,6 +1,8 @@
 """The tool-offset writer's pure parts: the .tbl reader and the state file (no LinuxCNC)."""
 
+import os
 import subprocess
+import sys
 from decimal import Decimal
 from pathlib import Path
 
@@ -69,3 +71,13 @@ def test_the_bridge_keeps_stdout_for_its_answers(tmp_path):
         pytest.skip("LinuxCNC's Python module is not installed")
     assert done.stdout == '{"ok": true}\n'
     assert "No such file or directory" in done.stderr and "from print" in done.stderr
+
+
+def test_the_sim_lock_is_one_per_machine_whatever_the_tmpdir(tmp_path):
+    """Two processes with different TMPDIRs took two locks (only the running-process check
+    kept their LinuxCNCs apart); LinuxCNC's shared memory is one per machine."""
+    code = "from ncpost.controls.linuxcnc.sim import LOCK_PATH; print(LOCK_PATH)"
+    paths = {subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                            check=True, env={**os.environ, "TMPDIR": str(folder)}).stdout
+             for folder in (tmp_path, "/tmp")}
+    assert paths == {"/tmp/ncpost-linuxcnc.lock\n"}

@@ -21,7 +21,9 @@ from pathlib import Path
 
 from ncpost.controls.linuxcnc.link import ControlUnavailable, LinuxCNCLink
 
-LOCK_PATH = Path(tempfile.gettempdir()) / "ncpost-linuxcnc.lock"
+# Machine-wide, not under the user's TMPDIR: LinuxCNC's shared memory is one per machine (so
+# is its own /tmp/linuxcnc.lock), and two processes with different TMPDIRs took two locks
+LOCK_PATH = Path("/tmp/ncpost-linuxcnc.lock")
 SIM_FILES = ("sim.ini", "sim.tbl", "headless.py")
 
 
