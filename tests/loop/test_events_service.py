@@ -150,8 +150,10 @@ def test_the_demo_tells_the_service_of_the_dressings_and_charts_them(tmp_path):
     from ncpost.sim.demo import Demo
     from ncpost.sim.report import chart_png
 
+    # not `keep`: the state is read before cleanup() removes the folder (kept, it was left
+    # in the machine's /tmp by every run of the suite)
     run = Demo(scenario="wheel_wear", law="robust", parts=40, speed=20.0, noise=0.0, seed=1,
-               keep=True, chart=tmp_path / "chart.png")
+               keep=False, chart=tmp_path / "chart.png")
     try:
         result = run.run()
         report = run_from_state(result.folder / "state")
