@@ -42,6 +42,18 @@ Why this shape (docs/bench.md has the measured figures):
   taken for radius), must not be a surprise: with 0.6 it was 1.7 sigma away and the first move
   overshot by 47% (`--gain 2`: 31 bad parts against the causal bound's 24); with 0.9 by 10%.
   Chosen on the fresh draws (docs/bench.md), where 0.9 is the best of 0.6-1.2.
+- Probing in quiet stretches. Where the process is quiet the only moves chase the scatter:
+  each is made because the last reading was high or low, so it is correlated with the error
+  of the size estimate it came from, and the reading after it looks like a bigger response
+  than the move had (closed-loop identification bias; on `restart` the bank believed 1.93
+  instead of 1 after 50 warm parts, so after the cold start it moved 7 um where 10 were
+  needed). A move chosen before the reading is not correlated with that error. So when the
+  program would move the part by less than `noise`, the law adds `probe` (0.5 um) to the part,
+  down on one part and up on the next, times how unsure the gain still is (its sd over
+  `g_sd`): the probe fades as the gain is learned. At 1 um scatter and a +/-5 um tolerance
+  such an offset costs all but nothing. It cuts the bias, it does not remove it (the moves
+  that chase the scatter are still made): 1.22 there; over quiet processes learned / true
+  1.55 against 1.82 at gain 1, 2.28 against 2.82 at gain 0.5.
 - Parts in the queue need no special care: the filters work on `measured - gain * applied`
   with the compensation each part was really ground with, and aim at the absolute size, so a
   part ground with an older program is never corrected twice (it only confirms the size).
@@ -172,6 +184,9 @@ class Robust(Law):
         "reset_lag": Param(0.0015, "after an unannounced reset of the wear (a confirmed jump back "
                            "to the fresh level), aim this far behind the wear, mm; 0: never",
                            ge=0),
+        "probe": Param(0.0005, "in a quiet stretch (the program would move the part less than "
+                       "`noise`), move it this much up or down, part by part, times how "
+                       "unsure the gain still is (its sd over g_sd), mm; 0: never", ge=0),
         "dress_sd": Param(0.002, "how well a dressing re-references the wheel: the size after "
                           "it, 1 sigma around the sizes after the earlier ones, mm", gt=0),
     }
@@ -278,6 +293,21 @@ class Robust(Law):
         return u, (f"size {size:.6g} mm uncompensated, gain {gain:.3g} +/- {math.sqrt(vg):.2g}, "
                    f"drift weights {shares}")
 
+    def _probed(self, aim: tuple[float, str], bank: list[Filter], weights: list[float]
+                ) -> tuple[float, str]:
+        """The aim plus a probe when the stretch is quiet: the part moved `probe` up on one
+        part and down on the next, scaled by the gain's sd over its prior's. A move chosen in
+        advance, not from the readings, is what teaches the gain without bias."""
+        p = self.params
+        _, gain, vg, _ = _mixture(bank, weights)
+        if abs(aim[0] - self.current) * abs(gain) >= p["noise"]:
+            return aim  # the law moves anyway: its moves teach the gain
+        size = p["probe"] * min(1.0, math.sqrt(vg) / p["g_sd"]) if p["g_sd"] else 0.0
+        if size == 0.0:
+            return aim
+        sign = 1.0 if self.parts_seen % 2 else -1.0
+        return aim[0] + sign * size / abs(gain), f"{aim[1]}, probe {sign * size:+.2g} mm"
+
     def _a_reset(self, before: tuple[float, ...] | None, after: float) -> bool:
         """A jump at least half-way back to where the process started (its fresh level), not
         told of: a dressing nobody announced. Once events are told, dressings are too."""
@@ -302,6 +332,7 @@ class Robust(Law):
         aim = self._aim(bank, weights, self.resets + reset)
         if aim is None:
             return float("nan"), "the filters cannot use this reading"
+        aim = self._probed(aim, bank, weights)
         self.bank, self.weights = bank, weights
         if reset:
             self.resets += 1

@@ -38,7 +38,7 @@ def test_registered_with_documented_defaults() -> None:
     assert law.params == {"noise": 0.001, "drift": 0.001, "spread": 3.0, "filters": 3.0,
                           "forget": 0.9, "g": 1.0, "g_sd": 0.9, "gate": 3.0, "trend": 0.00005,
                           "rate_sd": 0.0005, "dead_band": 0.0, "reset_lag": 0.0015,
-                          "dress_sd": 0.002}
+                          "probe": 0.0005, "dress_sd": 0.002}
     # three random-walk filters and a fourth with the slowest drift that also follows a rate
     assert law.drifts() == pytest.approx([0.001 / 3, 0.001, 0.003, 0.001 / 3])
     assert [t for _, t in law.models()] == [0.0, 0.0, 0.0, 0.00005]
@@ -130,6 +130,46 @@ def test_learns_the_real_gain_from_its_own_moves(gain: float) -> None:
     assert estimate is not None and estimate[1] == pytest.approx(gain, rel=0.2)
     # the loop settles: the last 15 parts are all in tolerance
     assert all(row.in_tolerance for row in result.rows[-15:])
+
+
+def quiet_run(gain: float, seed: int, **params: float) -> Robust:
+    """50 parts of a steady process (an offset of 1 um sigma, 1 um scatter) at `gain`."""
+    rng = random.Random(seed)
+    offset = rng.gauss(0.0, 0.001)
+    dims = [round(DESIRED + offset + rng.gauss(0.0, 0.001), 4) for _ in range(50)]
+    law = Robust(SETTINGS, **params)
+    replay(series(dims), law, gain=gain)
+    return law
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("gain", "bound"), [(0.5, 2.5), (1.0, 1.7), (2.0, 1.3)])
+def test_a_quiet_stretch_biases_the_gain_less(gain: float, bound: float) -> None:
+    """In a quiet stretch the only moves chase the scatter, and the gain learned from them comes
+    out too big (closed-loop bias); the probe, a move chosen before the reading, cuts it. Mean
+    learned / true gain over 30 draws: 2.28 / 1.55 / 1.11 at gains 0.5 / 1 / 2, against 2.82 /
+    1.82 / 1.15 without the probe. Reduced, not removed (docs/bench.md)."""
+    ratios = [quiet_run(gain, seed).estimate()[1] / gain for seed in range(30)]
+    assert sum(ratios) / len(ratios) < bound
+    unprobed = [quiet_run(gain, seed, probe=0).estimate()[1] / gain for seed in range(30)]
+    assert sum(ratios) < sum(unprobed)
+
+
+def test_the_probe_alternates_in_a_quiet_stretch_only() -> None:
+    """Where the part is about where it should be the program moves down and up by the probe,
+    part by part; without the probe it holds. A part far off is corrected (about) as without."""
+    law, plain = Robust(SETTINGS), Robust(SETTINGS, probe=0)
+    programs = [0.0]
+    for _ in range(6):
+        decision, held = law.update(DESIRED + 0.0001), plain.update(DESIRED + 0.0001)
+        assert held.compensation_next == 0.0 and "probe" in decision.reason
+        programs.append(decision.compensation_next)
+    steps = [b - a for a, b in zip(programs, programs[1:], strict=False)]
+    assert all(x * y < 0 for x, y in zip(steps, steps[1:], strict=False))
+    assert all(abs(x) >= 0.0006 for x in steps)
+    far, far_plain = law.update(DESIRED + 0.008), plain.update(DESIRED + 0.008)
+    assert "probe" not in far.reason
+    assert far.compensation_next == pytest.approx(far_plain.compensation_next, abs=0.0015)
 
 
 @pytest.mark.slow

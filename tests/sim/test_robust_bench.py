@@ -40,16 +40,16 @@ def _counts(text: str) -> dict[str, int]:
 
 # gain -> scenario -> bad parts after the first: robust told the events / not told / the bound
 WITH_EVENTS = {
-    None: _counts("0 2 1 0 2 2 3 1 7 0 1 1 3"),
-    0.5: _counts("0 1 2 0 2 3 3 3 11 1 1 2 6"),
-    1.0: _counts("0 2 1 0 2 2 2 2 7 0 1 1 3"),
+    None: _counts("0 2 1 0 1 2 3 1 8 0 1 1 3"),
+    0.5: _counts("0 1 2 0 2 3 3 3 10 1 1 2 6"),
+    1.0: _counts("0 2 1 0 1 2 2 2 8 0 1 1 3"),
     2.0: _counts("0 2 1 0 1 1 1 1 12 0 0 1 3"),
 }
 PLAIN = {
-    None: _counts("0 2 1 0 2 2 3 1 7 0 3 2 4"),
-    0.5: _counts("0 1 2 0 2 3 3 3 11 1 5 3 5"),
-    1.0: _counts("0 2 1 0 2 2 2 2 7 0 3 2 4"),
-    2.0: _counts("0 2 1 0 1 1 1 1 12 0 3 2 5"),
+    None: _counts("0 2 1 0 2 2 3 1 8 0 3 2 4"),
+    0.5: _counts("0 1 2 0 2 3 3 3 10 1 5 3 5"),
+    1.0: _counts("0 2 1 0 2 2 2 2 8 0 3 2 4"),
+    2.0: _counts("0 2 1 0 1 1 1 1 12 0 2 2 4"),
 }
 BOUNDS = {
     None: _counts("0 2 1 0 2 1 2 1 9 0 3 2 6"),
@@ -62,26 +62,30 @@ TOTALS = {
     None: {"none": 466, "smtilc": 50, "ptype": 59, "pdtype": 89, "ewma": 68, "dewma": 73,
            "nullband": 57, "robust": 23},
     0.5: {"none": 466, "smtilc": 56, "ptype": 69, "pdtype": 63, "ewma": 87, "dewma": 69,
-          "nullband": 70, "robust": 35},
+          "nullband": 70, "robust": 34},
     1.0: {"none": 466, "smtilc": 50, "ptype": 53, "pdtype": 41, "ewma": 59, "dewma": 72,
           "nullband": 51, "robust": 23},
     2.0: {"none": 466, "smtilc": 121, "ptype": 82, "pdtype": 686, "ewma": 73, "dewma": 174,
           "nullband": 102, "robust": 23},
 }
-# where robust told the events has more bad parts than the best peer: (robust, best peer)
+# where robust told the events has more bad parts than the best peer: (robust, best peer);
+# paper_impulse: provably unavoidable together with paper_step's 1 (docs/bench.md). The
+# restart is no longer here: it had 2 against 1 while the gain robust learned in the warm
+# stretch was 1.93 (closed-loop bias; true 1); probing in quiet stretches brings it to 1.22
 MORE_WITH_EVENTS = {
-    # paper_impulse: provably unavoidable together with paper_step's 1 (docs/bench.md);
-    # restart: the second cold part needs a full c_max move on the first cold reading, which the
-    # gain robust learned in the warm stretch (1.93, closed-loop bias; true 1) does not allow
+    None: {"paper_impulse": (2, 1)},
+    0.5: {},
+    1.0: {"paper_impulse": (2, 1)},
+    2.0: {},
+}
+# the same for robust not told the events: the restart costs it the second cold part, since
+# the program it ran warm (-1.2 um) limits, through c_max, the move after the first cold part
+MORE_PLAIN = {
     None: {"paper_impulse": (2, 1), "restart": (2, 1)},
     0.5: {},
     1.0: {"paper_impulse": (2, 1), "restart": (2, 1)},
     2.0: {},
 }
-# the same for robust not told the events: wheel_wear__queue=2 is no longer here (6 against
-# smtilc's 4 before robust aimed behind the wear after an unannounced reset; now 4, the causal
-# bound 6)
-MORE_PLAIN = MORE_WITH_EVENTS
 
 
 @pytest.fixture(scope="module")
@@ -136,10 +140,8 @@ def test_no_more_bad_parts_than_the_best_peer_except_where_documented(results, g
         assert worse == pinned
     # the goal not told: within one part of the best peer on every scenario
     assert all(robust - best <= 1 for robust, best in MORE_PLAIN[gain].values())
-    # told the events, on the eventful scenarios: only the restart, by one part (the part
-    # before the restart sat 1.2 um higher than the peers', and the first correction is c_max)
-    worse_eventful = {n: v for n, v in MORE_WITH_EVENTS[gain].items() if n in EVENTFUL}
-    assert worse_eventful in ({}, {"restart": (2, 1)})
+    # the goal told the events: no more than the best peer on every eventful scenario
+    assert not any(n in EVENTFUL for n in MORE_WITH_EVENTS[gain])
 
 
 @pytest.mark.parametrize("gain", GAINS)
@@ -152,6 +154,6 @@ def test_against_the_causal_bound(results, gain) -> None:
     assert told["wheel_wear"] < bound["wheel_wear"]
     assert sum(told[n] for n in EVENTFUL) < sum(bound[n] for n in EVENTFUL)
     plain, limit = totals(limits)[WITHOUT_EVENTS], totals(limits)[BOUND]
-    # the goal: at most 1.25 times the bound at every gain (at gain 2: 29 against 24)
+    # the goal: at most 1.25 times the bound at every gain (at gain 2: 27 against 24)
     assert plain <= 1.25 * limit
     assert totals(laws)["robust"] <= 1.25 * limit
