@@ -56,9 +56,10 @@ def test_its_own_dead_band_never_wider_than_the_profiles(band, expected) -> None
 @given(offset=st.floats(0.0003, 0.003).map(lambda x: round(x, 4)), sign=st.sampled_from([1, -1]))
 @settings(max_examples=30, deadline=None)
 def test_by_default_an_error_inside_the_profiles_band_is_corrected(offset, sign) -> None:
-    """The filters weigh the scatter, so there is no band; given the profile's, it holds."""
+    """The filters weigh the scatter, so there is no band; given the profile's, it holds. (The
+    probe, which may move a part that is nearly right either way, is tested on its own.)"""
     reading = round(DESIRED + sign * offset, 4)
-    moved = Robust(SETTINGS).update(reading, 0.0, part=1)
+    moved = Robust(SETTINGS, probe=0).update(reading, 0.0, part=1)
     assert moved.action == "compensate" and moved.compensation_next * sign < 0
     held = Robust(SETTINGS, dead_band=0.003).update(reading, 0.0, part=1)
     assert (held.action, held.compensation_next) == ("hold", 0.0)
@@ -347,10 +348,13 @@ def mean_error(result, parts: range) -> float:
 def test_after_an_unannounced_reset_it_aims_behind_the_wear(queue) -> None:
     """Not told, a dressing is a confirmed jump back to where the process started. Once it has
     seen one, the law aims `reset_lag` behind the wear (times how sure it is of the wear's
-    direction), so the parts ground with the worn-wheel program at the next one are closer."""
+    direction), so the parts ground with the worn-wheel program at the next one are closer.
+    Without the probe: on this noise-free wear it lets the slow filter without a rate take more
+    weight, the bank learns a gain of 0.62 instead of 0.73 (true 1) by the first dressing and
+    sees that dressing as a jump to -3.2 um, not back to the fresh level (docs/bench.md)."""
     dims, _ = sawtooth([0.0, 0.0, 0.0], 35, 0.00025)
-    lagging, law = run(dims, {}, queue=queue)
-    plain, flat = run(dims, {}, Robust(SETTINGS, reset_lag=0), queue=queue)
+    lagging, law = run(dims, {}, Robust(SETTINGS, probe=0), queue=queue)
+    plain, flat = run(dims, {}, Robust(SETTINGS, reset_lag=0, probe=0), queue=queue)
     assert law.resets == flat.resets == 2  # both dressings seen for what they are
     # before the first one: nothing seen, the same programs
     assert [r.compensation for r in lagging.rows[:36]] == [r.compensation for r in plain.rows[:36]]
