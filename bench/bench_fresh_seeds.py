@@ -9,7 +9,7 @@ single run it has no more bad parts than the best of the other compensating laws
 error no bigger than the paper's law (`smtilc`).
 
     .venv/bin/python bench/bench_fresh_seeds.py [--seeds 100:115] [--scatter 0.001]
-        [--gains 0.5,1,2] [--queues 0,1,2]
+        [--gains 0.5,1,2] [--queues 0,1,2] [--models restart,wheel_wear]
 """
 
 from __future__ import annotations
@@ -48,7 +48,13 @@ def main() -> None:
                         help="part-to-part scatter of the generated series, mm")
     parser.add_argument("--gains", default="0.5,1,2", help="plant gains, comma separated")
     parser.add_argument("--queues", default="0,1,2", help="parts in the queue, comma separated")
+    parser.add_argument("--models", default=",".join(MODELS),
+                        help="the generated models, comma separated")
     args = parser.parse_args()
+    chosen = args.models.split(",")
+    unknown = [name for name in chosen if name not in MODELS]
+    if unknown:
+        parser.error(f"unknown model {unknown[0]!r}; the models: {', '.join(MODELS)}")
     gains = [float(g) for g in args.gains.split(",")]
     queues = [int(q) for q in args.queues.split(",")]
     first, last = (int(x) for x in args.seeds.split(":"))
@@ -60,7 +66,8 @@ def main() -> None:
     no_worse: dict[str, int] = defaultdict(int)
     max_ok: dict[str, int] = defaultdict(int)
     runs = 0
-    for model, make in MODELS.items():
+    for model in chosen:
+        make = MODELS[model]
         for seed in range(first, last):
             series = make(seed=seed)
             for gain in gains:
