@@ -15,7 +15,9 @@ class EventLog:
     """One JSON object per line and event, on stderr and in the log file.
 
     A log file that cannot be written (its disk full) never stops the service: the line still
-    goes to stderr, and the file gets the lines again once it can take them.
+    goes to stderr, and the file gets the lines again once it can take them. Nor does a stderr
+    that takes no more (the terminal hung up, the pipe's reader died: EIO, EPIPE): the file
+    still gets every line, and says so once.
     """
 
     def __init__(self, log_file: Path | None = None, stream: IO[str] | None = None) -> None:
@@ -24,15 +26,28 @@ class EventLog:
         self.file = open(log_file, "ab", buffering=0) if log_file else None  # noqa: SIM115
         self.log_file = log_file
         self._file_failed = False  # the last write to the file failed or came out short
+        self._stream_failed = False  # the last write to the stream failed
         self._lock = threading.Lock()
 
     def __call__(self, event: str, **fields: Any) -> None:
         line = json.dumps({"ts": now(), "event": event, **fields}, default=str) + "\n"
         with self._lock:
-            self.stream.write(line)
-            self.stream.flush()
+            self._to_stream(line)
             if self.file is not None:
                 self._to_file(line)
+
+    def _to_stream(self, line: str) -> None:
+        try:
+            self.stream.write(line)
+            self.stream.flush()
+        except (OSError, ValueError) as exc:  # ValueError: the stream was closed under us
+            if not self._stream_failed and self.file is not None:
+                self._to_file(json.dumps({"ts": now(), "event": "log_stream_unwritable",
+                                          "detail": getattr(exc, "strerror", None) or str(exc)})
+                              + "\n")
+            self._stream_failed = True
+            return
+        self._stream_failed = False
 
     def _to_file(self, line: str) -> None:
         assert self.file is not None
@@ -41,10 +56,9 @@ class EventLog:
             written = self.file.write(data)
         except OSError as exc:
             if not self._file_failed:
-                self.stream.write(json.dumps({"ts": now(), "event": "log_file_unwritable",
-                                              "path": str(self.log_file),
-                                              "detail": exc.strerror or str(exc)}) + "\n")
-                self.stream.flush()
+                self._to_stream(json.dumps({"ts": now(), "event": "log_file_unwritable",
+                                            "path": str(self.log_file),
+                                            "detail": exc.strerror or str(exc)}) + "\n")
             self._file_failed = True
             return
         self._file_failed = written != len(data)
