@@ -32,6 +32,7 @@ class AlarmKind(StrEnum):
     MASTER_CHANGING = "master_changing"
     JOBS_UNWRITABLE = "jobs_unwritable"
     STATE_UNWRITABLE = "state_unwritable"
+    INBOX_UNAVAILABLE = "inbox_unavailable"
     REMEASURE_FAILED = "remeasure_failed"
     PART_MISSING = "part_missing"
     PART_ORDER = "part_order"
@@ -64,6 +65,9 @@ KINDS: dict[AlarmKind, str] = {
     AlarmKind.STATE_UNWRITABLE: "the state folder takes no write (disk full, read-only, I/O "
                                 "error, database locked): records wait in the inbox, retried "
                                 "with backoff",
+    AlarmKind.INBOX_UNAVAILABLE: "the inbox folder was deleted, replaced (by a file, another "
+                                 "folder, a link moved) or cannot be made: records put there "
+                                 "are not seen until it is a folder again, then taken at once",
     AlarmKind.REMEASURE_FAILED: "a re-measure was asked for but no second reading came",
     AlarmKind.PART_MISSING: "parts between two decided ones have no reading at all",
     AlarmKind.PART_ORDER: "a reading for a part before the last decided one: not learned from",

@@ -104,6 +104,7 @@ class Service:
         # several features: part -> when (by `clock`) its first feature's reading was taken
         self._incomplete: dict[int, float] = {}
         self.stop_signal: str | None = None  # set by a signal handler, logged by the loop
+        self._inbox_lost = False  # the inbox_unavailable alarm stands
 
     # --- the loop ---------------------------------------------------------------------------
     def run(self, stop: threading.Event) -> None:
@@ -121,6 +122,7 @@ class Service:
         try:
             first = True
             while not stop.is_set():
+                guarded(self._watch_inbox)
                 guarded(self.process_ready, stop)
                 if first and self.guard.blocked is None:  # a re-measure pending at the start
                     first = not guarded(self._settle_pending, ask=True)
@@ -382,6 +384,30 @@ class Service:
                                                        self.law_state(name))
             if outcome is not None:
                 self.commit(outcome)
+
+    def _watch_inbox(self) -> None:
+        """An inbox deleted, replaced or moved away while served: alarm, make it again as at
+        start (unless a file is in the way), watch it again and take what came meanwhile."""
+        why = self.watcher.lost()
+        if why is None and not self._inbox_lost:
+            return
+        inbox = self.config.inbox
+        if why is not None and not self._inbox_lost:
+            alarm = self.decider.policy.alarm(
+                AlarmKind.INBOX_UNAVAILABLE, f"{inbox}: {why}: records put there are not seen "
+                "until it is a folder again", None)
+            self.transaction(lambda: list(raise_alarm(self.store, alarm)))
+            self._inbox_lost = True
+        try:
+            for folder in (inbox, inbox / "rejected"):
+                folder.mkdir(parents=True, exist_ok=True)
+            self.watcher.rewatch()
+        except OSError:  # a file in the way: alarmed, looked at again next turn
+            return
+        self.log("inbox_watched", inbox=str(inbox), after=why or "back")
+        if self.watcher.lost() is None:
+            self.transaction(lambda: list(clear_alarms(self.store, [AlarmKind.INBOX_UNAVAILABLE])))
+            self._inbox_lost = False
 
     # --- start-up -----------------------------------------------------------------------------
     def _check_state(self) -> None:

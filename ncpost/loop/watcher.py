@@ -7,6 +7,8 @@ changing makes the folders be listed again; a record that does not parse yet is 
 service. Entries that are no regular file (a FIFO, a link, a directory: never closed after
 writing) are reported when they are created or moved in, for the service to move them aside.
 The folders are rescanned at start and whenever the observer reports that events were lost.
+A watch follows the folder it was put on: an inbox deleted, replaced or moved away while served
+(`lost`) is watched again as the folder that is there now (`rewatch`), and listed again.
 """
 
 from __future__ import annotations
@@ -43,6 +45,14 @@ def _native_observer() -> BaseObserver:
     return InotifyObserver(generate_full_events=True)
 
 
+def _identity(folder: Path) -> tuple[int, int] | None:
+    try:
+        st = os.stat(folder)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino
+
+
 class _Handler(FileSystemEventHandler):
     def __init__(self, watcher: InboxWatcher, polling: bool) -> None:
         self.watcher = watcher
@@ -77,18 +87,51 @@ class InboxWatcher:
 
     def __init__(self, folders: list[Path], *, polling: bool = False,
                  poll_interval: float = 1.0) -> None:
-        self.folders = [Path(f).resolve() for f in folders]
+        self._given = [Path(f).absolute() for f in folders]  # a link in them is followed anew
+        self.folders = [f.resolve() for f in self._given]
         self.polling = polling
         self.observer = PollingObserver(timeout=poll_interval) if polling else _native_observer()
         self.wake = threading.Event()
         self._lock = threading.Lock()
         self._ready: set[Path] = set()
         self._rescan = True  # the first take() lists what is already there
-        handler = _Handler(self, polling)
+        self._handler = _Handler(self, polling)
+        self._top = Path(os.path.commonpath(self._given))
+        self._watched = self._schedule()
+
+    def _schedule(self) -> tuple[int, int] | None:
+        """Watch the folders as they are now; the identity of the folder watched."""
         # One watch on the folders' common parent, so one inotify descriptor delivers their
         # events in arrival order (a watch each would let one folder's records overtake).
+        self.folders = [f.resolve() for f in self._given]
         top = Path(os.path.commonpath(self.folders))
-        self.watches = [self.observer.schedule(handler, str(top), recursive=len(self.folders) > 1)]
+        self.watches = [self.observer.schedule(self._handler, str(top),
+                                               recursive=len(self.folders) > 1)]
+        return _identity(top)
+
+    def lost(self) -> str | None:
+        """Why the folder watched is no longer the inbox (deleted, replaced by a file or by
+        another folder, a link pointed elsewhere), or None."""
+        try:
+            st = os.stat(self._top)
+        except OSError as exc:
+            return exc.strerror or str(exc)
+        if not stat.S_ISDIR(st.st_mode):
+            return "not a folder"
+        if (st.st_dev, st.st_ino) != self._watched:
+            return "replaced by another folder"
+        if self._top.resolve() != Path(os.path.commonpath(self.folders)):
+            return f"now a link to {self._top.resolve()}"
+        # deleted and made again, its inode number reused: the observer stopped its watch
+        if self.observer.is_alive() and not all(e.is_alive() for e in self.observer.emitters):
+            return "deleted and made again"
+        return None
+
+    def rewatch(self) -> None:
+        """Watch the inbox as it is now and list it again (what came meanwhile is taken)."""
+        self.observer.unschedule_all()
+        self._watched = self._schedule()
+        self.request_rescan()
 
     def start(self) -> None:
         self.observer.start()
@@ -117,7 +160,11 @@ class InboxWatcher:
             self.wake.clear()
         if rescan:
             for folder in self.folders:
-                ready.update(p for p in folder.iterdir() if is_record_name(p.name))
+                try:
+                    ready.update(p for p in folder.iterdir() if is_record_name(p.name))
+                except OSError:  # gone or replaced (`lost`): listed again once it is back
+                    with self._lock:
+                        self._rescan = True
         return sorted(ready)
 
     def wait(self, timeout: float) -> bool:

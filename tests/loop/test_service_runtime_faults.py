@@ -7,12 +7,23 @@ from __future__ import annotations
 import io
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
+from collections.abc import Callable
+from pathlib import Path
 
 import pytest
-from support.service import program_header, record_text, wait_until, write_profile, write_record
+from support.service import (
+    InProcessService,
+    alarm_list,
+    program_header,
+    record_text,
+    wait_until,
+    write_profile,
+    write_record,
+)
 
 from ncpost.loop.log import EventLog
 
@@ -70,3 +81,76 @@ def test_serve_goes_on_when_its_stderr_pipe_breaks(tmp_path):
     events = [json.loads(line)["event"] for line in log_file.read_text().splitlines()]
     assert events.count("log_stream_unwritable") == 1
     assert events.count("drop") == 2 and events[-1] == "stop"
+
+
+# --- the inbox deleted, replaced or moved away while served ----------------------------------
+def deleted(inbox: Path) -> Callable[[], None] | None:
+    shutil.rmtree(inbox)
+    return None  # the service makes it again, as at start
+
+
+def deleted_and_made_again(inbox: Path) -> Callable[[], None] | None:
+    shutil.rmtree(inbox)
+    inbox.mkdir()  # by hand, without its rejected/
+    return None
+
+
+def replaced_by_a_file(inbox: Path) -> Callable[[], None] | None:
+    shutil.rmtree(inbox)
+    inbox.write_text("not a folder")
+    return inbox.unlink  # until someone removes it, nothing can be made there
+
+
+def moved_away(inbox: Path) -> Callable[[], None] | None:
+    inbox.rename(inbox.with_name("inbox.old"))  # the watch follows the folder moved away
+    inbox.mkdir()
+    return None
+
+
+def a_link_elsewhere(inbox: Path) -> Callable[[], None] | None:
+    shutil.rmtree(inbox)
+    elsewhere = inbox.with_name("share")
+    (elsewhere / "rejected").mkdir(parents=True)
+    inbox.symlink_to(elsewhere)
+    return None
+
+
+@pytest.mark.parametrize("observer", ["native", "polling"])
+@pytest.mark.parametrize("fault", [deleted, deleted_and_made_again, replaced_by_a_file,
+                                   moved_away, a_link_elsewhere])
+def test_an_inbox_deleted_or_replaced_while_served_is_alarmed_and_watched_again(tmp_path,
+                                                                               fault, observer):
+    inbox, job = tmp_path / "inbox", tmp_path / "jobs" / "O1234.nc"
+
+    def decided(part: int) -> None:
+        wait_until(lambda: (h := program_header(job)) and h[0] == part + 1,
+                   what=f"the program for part {part + 1}")
+
+    service = {"observer": observer, "poll_interval": 0.1}
+    # a poll lists the path: a folder made again at once (its inode number reused) is just
+    # read as the old one, nothing to alarm
+    unseen = observer == "polling" and fault is deleted_and_made_again
+    with InProcessService(tmp_path, service=service) as served:
+        write_record(inbox, "000001.json", record_text(1, "9.4385"))
+        decided(1)
+        wait_until(lambda: not (inbox / "000001.json").exists(), what="part 1 archived")
+        undo = fault(inbox)
+        if not unseen:
+            wait_until(lambda: served.events("alarm"), what="the alarm")
+        if undo is not None:
+            undo()
+        # at once, before the service may have looked again: taken all the same
+        write_record(inbox, "000002.json", record_text(2, "9.4381"))
+        decided(2)
+        if unseen:
+            return
+        wait_until(lambda: served.events("alarm_cleared"), what="the alarm cleared")
+        write_record(inbox, "000003.json", record_text(3, "9.4379"))
+        decided(3)
+        assert (inbox / "rejected").is_dir()
+    [alarm] = alarm_list(tmp_path / "state", show_all=True)
+    assert alarm["kind"] == "inbox_unavailable" and alarm["cleared_at"] is not None
+    assert alarm["message"].startswith(f"{inbox}: ")
+    assert [e["kind"] for e in served.events("alarm")] == ["inbox_unavailable"]
+    assert served.events("inbox_watched")
+    assert [e["part"] for e in served.events("decision")] == [1, 2, 3]
