@@ -20,19 +20,21 @@ from ncpost.plant.outputs import PlantOutputs
 
 
 class SignalRelay:
-    """Wakes the loop the moment SIGTERM or SIGINT comes. The Python handler only runs when the
-    main thread next runs Python code, and the main thread waits on the watcher for up to half
-    a second a turn (a signal delivered to another thread does not interrupt that wait): a stop
-    took that long. The signal's C handler writes its number to a pipe (signal.set_wakeup_fd);
-    this thread reads it and calls `wake` from outside the handler, where taking a lock is
-    safe. Made and closed in the main thread."""
+    """Wakes the loop the moment SIGTERM or SIGINT comes (and tells of a SIGHUP). The Python
+    handler only runs when the main thread next runs Python code, and the main thread waits
+    on the watcher for up to half a second a turn (a signal delivered to another thread does
+    not interrupt that wait): a stop took that long. The signal's C handler writes its number
+    to a pipe (signal.set_wakeup_fd); this thread reads it and calls `wake` from outside the
+    handler, where taking a lock is safe. Made and closed in the main thread."""
 
-    def __init__(self, wake: Callable[[], None]) -> None:
+    def __init__(self, wake: Callable[[], None],
+                 hangup: Callable[[], None] = lambda: None) -> None:
         self._read, write = os.pipe()
         os.set_blocking(write, False)
         self._write = write
         self._previous = signal.set_wakeup_fd(write, warn_on_full_buffer=False)
         self._wake = wake
+        self._hangup = hangup
         self._thread = threading.Thread(target=self._run, name="signal-relay", daemon=True)
         self._thread.start()
 
@@ -40,6 +42,8 @@ class SignalRelay:
         while data := os.read(self._read, 64):  # b"" once closed
             if {signal.SIGTERM, signal.SIGINT} & set(data):
                 self._wake()
+            if signal.SIGHUP in data:
+                self._hangup()
 
     def close(self) -> None:
         signal.set_wakeup_fd(self._previous)
@@ -85,7 +89,11 @@ def run_service(config: ServiceConfig, log: EventLog | None = None,
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
-    relay = SignalRelay(lambda: service_box[0].watcher.wake.set() if service_box else None)
+    # The terminal it was started in hung up (an ssh session closed): no reason to stop
+    # grinding. Handled, not ignored, so that the relay can say so.
+    signal.signal(signal.SIGHUP, lambda *_: None)
+    relay = SignalRelay(lambda: service_box[0].watcher.wake.set() if service_box else None,
+                        hangup=lambda: log("signal_ignored", signal="SIGHUP"))
     listener_stop = threading.Event()
     thread = None
     remeasure = None

@@ -17,6 +17,7 @@ from pathlib import Path
 import pytest
 from support.service import (
     InProcessService,
+    Serve,
     alarm_list,
     program_header,
     record_text,
@@ -154,3 +155,28 @@ def test_an_inbox_deleted_or_replaced_while_served_is_alarmed_and_watched_again(
     assert [e["kind"] for e in served.events("alarm")] == ["inbox_unavailable"]
     assert served.events("inbox_watched")
     assert [e["part"] for e in served.events("decision")] == [1, 2, 3]
+
+
+# --- signals: a pause, a hangup ----------------------------------------------------------------
+def test_a_paused_service_catches_up_and_a_hangup_does_not_stop_it(tmp_path):
+    profile = write_profile(tmp_path)
+    job = tmp_path / "jobs" / "O1234.nc"
+    with Serve(profile) as serve:
+        assert serve.proc is not None
+        serve.proc.send_signal(signal.SIGSTOP)  # paused (a debugger, a `kill -STOP`, Ctrl-Z)
+        for part in (1, 2, 3):
+            write_record(tmp_path / "inbox", f"{part:06d}.json", record_text(part, "9.4385"))
+        serve.proc.send_signal(signal.SIGCONT)
+        wait_until(lambda: (h := program_header(job)) and h[0] == 4, what="the program for 4")
+        # the terminal it was started in hung up
+        serve.proc.send_signal(signal.SIGHUP)
+        wait_until(lambda: serve.events("signal_ignored"), what="the hangup told")
+        write_record(tmp_path / "inbox", "000004.json", record_text(4, "9.4381"))
+        wait_until(lambda: (h := program_header(job)) and h[0] == 5, what="the program for 5")
+        assert serve.proc.poll() is None
+        assert serve.stop() == 0
+    assert serve.events("signal_ignored") == [
+        {"ts": serve.events("signal_ignored")[0]["ts"], "event": "signal_ignored",
+         "signal": "SIGHUP"}]
+    assert [e["part"] for e in serve.events("decision")] == [1, 2, 3, 4]
+    assert serve.events()[-1]["event"] == "stop"
