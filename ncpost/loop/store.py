@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import re
 import sqlite3
 from collections.abc import Iterator, Sequence
@@ -339,6 +340,15 @@ def _number(value: float | Decimal) -> float | int:
     return int(number) if number == 0 else number
 
 
+def _file_identity(path: Path) -> tuple[int, int, int] | None:
+    """Device, inode and size; None if there is no such file."""
+    try:
+        st = os.stat(path)
+    except OSError:
+        return None
+    return st.st_dev, st.st_ino, st.st_size
+
+
 class Store:
     """The state folder's database. One connection, used by one thread at a time."""
 
@@ -355,6 +365,7 @@ class Store:
                                   check_same_thread=False)
         try:
             self.db.execute("PRAGMA journal_mode=WAL")
+            self._opened = _file_identity(self.path)  # the file this connection writes to
             # FULL: a commit is on disk before the record leaves the inbox, even on power loss.
             self.db.execute("PRAGMA synchronous=FULL")
             self.db.execute("PRAGMA foreign_keys=ON")
@@ -410,13 +421,34 @@ class Store:
         """All or nothing; IMMEDIATE so a concurrent `ncpost alarm ack` waits, never interleaves."""
         self.db.execute("BEGIN IMMEDIATE")
         try:
+            self._check_same_file()
             yield self.db
             self.db.execute("COMMIT")  # may fail too (disk full): then it is rolled back
+            self._check_same_file()  # and what a checkpoint at this commit wrote
         except BaseException:
             if self.db.in_transaction:  # SQLite may have rolled back itself (SQLITE_FULL)
                 with contextlib.suppress(sqlite3.Error):
                     self.db.execute("ROLLBACK")
             raise
+
+    def _check_same_file(self) -> None:
+        """The connection writes to the file it opened: one replaced, moved away or emptied
+        under it (a backup restored, `cp` over it, `> ncpost.db`) would take every later
+        write into a file nobody reads. State trouble instead, until a restart opens the
+        file that is there now."""
+        found = _file_identity(self.path)
+        if self._opened is None:  # opened where no file could be seen: nothing to compare
+            return
+        if found is None or found[:2] != self._opened[:2]:
+            why = "was replaced or removed"
+        elif found[2] == 0 < self._opened[2]:
+            why = "was emptied"
+        else:
+            self._opened = found  # grown by a checkpoint: never back to nothing
+            return
+        raise sqlite3.OperationalError(
+            f"{self.path} {why} while the service had it open: restart the service to use "
+            "the file that is there now")
 
     # --- meta -----------------------------------------------------------------------------
     def meta(self, key: str) -> Any:

@@ -180,3 +180,45 @@ def test_a_paused_service_catches_up_and_a_hangup_does_not_stop_it(tmp_path):
          "signal": "SIGHUP"}]
     assert [e["part"] for e in serve.events("decision")] == [1, 2, 3, 4]
     assert serve.events()[-1]["event"] == "stop"
+
+
+# --- the state database replaced or emptied under the service ----------------------------------
+def replaced_by_a_copy(db: Path) -> None:
+    shutil.copy(db, db.with_name("copy.db"))  # a backup put back, `cp` over it
+    os.replace(db.with_name("copy.db"), db)
+
+
+def moved_away_db(db: Path) -> None:
+    db.rename(db.with_name("old.db"))
+
+
+def emptied(db: Path) -> None:
+    os.truncate(db, 0)  # `> ncpost.db`
+
+
+@pytest.mark.parametrize("fault", [replaced_by_a_copy, moved_away_db, emptied, Path.unlink])
+def test_a_state_file_replaced_or_emptied_under_the_service_takes_no_more_records(tmp_path,
+                                                                                 fault):
+    inbox, job = tmp_path / "inbox", tmp_path / "jobs" / "O1234.nc"
+    db = tmp_path / "state" / "ncpost.db"
+    with InProcessService(tmp_path):
+        write_record(inbox, "000001.json", record_text(1, "9.4385"))
+        wait_until(lambda: (h := program_header(job)) and h[0] == 2, what="the program for 2")
+    # started again: its first stop wrote every page into the file (as a while of serving does)
+    with InProcessService(tmp_path) as served:
+        dropped = job.read_text()
+        fault(db)
+        write_record(inbox, "000002.json", record_text(2, "9.4381"))
+        wait_until(lambda: served.events("state_unwritable"), what="the state trouble told")
+        assert served.thread.is_alive()
+    # the record waits in the inbox for a service on the file that is there now; its
+    # decision went nowhere, and no program was made from it
+    assert (inbox / "000002.json").exists()
+    assert job.read_text() == dropped
+    assert served.events("decision") == []
+    detail = served.events("state_unwritable")[0]["detail"]
+    if fault is emptied and "malformed" in detail:  # SQLite may see it first, reading a page
+        return
+    why = "was emptied" if fault is emptied else "was replaced or removed"
+    assert detail == (f"database: {db} {why} while the service had it open: restart the service "
+                      "to use the file that is there now")
