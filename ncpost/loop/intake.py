@@ -7,7 +7,7 @@ import hashlib
 import math
 import os
 import time
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 
 from ncpost.errors import BadInput
@@ -33,9 +33,14 @@ def batch_order(item: Item, queue: int) -> float:
 class Intake:
     """Paths the watcher reported (and those deferred), read once each."""
 
-    def __init__(self, config: ServiceConfig, log: EventLog) -> None:
+    def __init__(self, config: ServiceConfig, log: EventLog,
+                 clock: Callable[[], float] = time.monotonic) -> None:
         self.profile = config.profile
         self.log = log
+        self.clock = clock
+        # a bad file's identity (inode, size, mtime) when first seen, on `clock`: how long it
+        # has been left alone, whatever the wall clock and its mtime say
+        self._first_seen: dict[Path, tuple[tuple[int, int, int], float]] = {}
         svc = self.profile.service
         self.watcher = InboxWatcher([config.inbox, config.inbox / "rejected"],
                                     polling=svc.observer == "polling",
@@ -111,10 +116,20 @@ class Intake:
         if self.profile.service.observer == "polling":
             settle += 2 * self.profile.service.poll_interval
         try:
-            young = time.time() - os.lstat(path).st_mtime < settle
+            st = os.lstat(path)
         except FileNotFoundError:
+            self._first_seen.pop(path, None)
             return None
-        if young:
+        identity = (st.st_ino, st.st_size, st.st_mtime_ns)
+        seen = self._first_seen.get(path)
+        if seen is None or seen[0] != identity:
+            seen = self._first_seen[path] = (identity, self.clock())
+        # Left alone long enough by the wall clock, or by this process's own clock: an mtime
+        # ahead of the wall clock (the clock stepped back, a share's server clock ahead) would
+        # keep it "young" until the wall clock caught up (an hour for an hour's step).
+        wall_age = time.time() - st.st_mtime
+        if wall_age < settle and self.clock() - seen[1] < settle:
             self._deferred.add(path)
             return None
+        del self._first_seen[path]
         return bad

@@ -91,7 +91,7 @@ class Service:
         # the master as it may be used; its rewrite worked out once per content
         self.master = MasterWatch(config.master, self.profile.service.master_settle)
         self.archive = Archive(config.state, config.inbox, log)
-        self.intake = Intake(config, log)
+        self.intake = Intake(config, log, clock)
         self.watcher = self.intake.watcher
         # the job folder's output: the rewritten program, or a feature's (ncpost.outputs)
         self.dropper = job_dropper(self.profile, config.jobs, self.master, self.store,

@@ -21,6 +21,7 @@ from support.service import (
     alarm_list,
     program_header,
     record_text,
+    start_intake,
     wait_until,
     write_profile,
     write_record,
@@ -222,3 +223,30 @@ def test_a_state_file_replaced_or_emptied_under_the_service_takes_no_more_record
     why = "was emptied" if fault is emptied else "was replaced or removed"
     assert detail == (f"database: {db} {why} while the service had it open: restart the service "
                       "to use the file that is there now")
+
+
+# --- the wall clock stepped: a bad record's mtime ahead of it -----------------------------------
+@pytest.mark.parametrize("ahead", [1.0, 3600.0, 366 * 86400.0])
+def test_a_bad_record_stamped_ahead_of_the_wall_clock_is_put_aside_after_settle(tmp_path,
+                                                                                ahead):
+    """The clock stepped back after the file was written (NTP), or a share's server clock is
+    ahead: its mtime is in the future. It settles by this process's own clock all the same."""
+    write_profile(tmp_path, service={"settle": 0.3, "hold_on": []})
+    now = [1000.0]
+    intake = start_intake(tmp_path, clock=lambda: now[0])
+    try:
+        pill = write_record(intake.inbox, "000001.json", "{not JSON")
+        stamp = pill.stat().st_mtime + ahead
+        os.utime(pill, (stamp, stamp))
+        intake.run()
+        assert pill.exists()  # maybe still being written: looked at again
+        now[0] += 0.2
+        intake.run()
+        assert pill.exists()
+        now[0] += 0.2  # left alone for 0.4 s > settle
+        intake.run()
+        assert not pill.exists()
+        [alarm] = intake.alarms("bad_record")
+        assert alarm.startswith("000001.json: ")
+    finally:
+        intake.close()
