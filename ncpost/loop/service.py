@@ -38,7 +38,7 @@ from ncpost.loop.guard import StateGuard
 from ncpost.loop.history import CONFIRMED_PART, StoreHistory
 from ncpost.loop.inbox import state_trouble
 from ncpost.loop.intake import Intake, Item
-from ncpost.loop.lock import lock_state
+from ncpost.loop.lock import ServeLock
 from ncpost.loop.log import EventLog
 from ncpost.loop.master import MasterRefused, MasterUnsettled, MasterWatch
 from ncpost.loop.records import BadFile, Record
@@ -72,7 +72,7 @@ class Service:
         self.fresh = fresh_state(config.state)  # before anything creates it
         for folder in (config.inbox, config.inbox / "rejected", config.state / ARCHIVE):
             folder.mkdir(parents=True, exist_ok=True)
-        self._lock_file = lock_state(config.state)
+        self._lock_file = ServeLock(config.state, config.inbox)
         try:
             self.store = Store(config.state, check=True)  # a damaged file is named at start
             note_config(self.store, config, log)

@@ -250,3 +250,28 @@ def test_a_bad_record_stamped_ahead_of_the_wall_clock_is_put_aside_after_settle(
         assert alarm.startswith("000001.json: ")
     finally:
         intake.close()
+
+
+# --- a second service -----------------------------------------------------------------------------
+@pytest.mark.slow
+@pytest.mark.parametrize("own", [(), ("--jobs", "jobs2")], ids=["same jobs", "own jobs"])
+def test_a_second_serve_on_the_same_inbox_with_its_own_state_is_refused(tmp_path, own):
+    """Each would take some of the records: two laws each learning from part of the parts."""
+    profile = write_profile(tmp_path)
+    (tmp_path / "jobs2").mkdir()
+    job = tmp_path / "jobs" / "O1234.nc"
+    with Serve(profile) as first:
+        done = subprocess.run(
+            [sys.executable, "-m", "ncpost", "serve", "--profile", str(profile), "--state",
+             str(tmp_path / "state2"), *own], capture_output=True, text=True, timeout=60,
+            cwd=tmp_path)
+        assert done.returncode == 1
+        assert done.stderr.strip().splitlines() == [
+            "ncpost: error: RuntimeError: another `ncpost serve` is running on the inbox "
+            f"{tmp_path / 'inbox'}"]
+        write_record(tmp_path / "inbox", "000001.json", record_text(1, "9.4385"))
+        wait_until(lambda: (h := program_header(job)) and h[0] == 2, what="the program for 2")
+        assert first.stop() == 0
+    # once the first is gone, the inbox is free
+    with Serve(profile, "--state", str(tmp_path / "state2")) as second:
+        assert second.stop() == 0
