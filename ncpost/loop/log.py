@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import sys
 import threading
@@ -16,12 +17,12 @@ class EventLog:
 
     A log file that cannot be written (its disk full) never stops the service: the line still
     goes to stderr, and the file gets the lines again once it can take them. Nor does a stderr
-    that takes no more (the terminal hung up, the pipe's reader died: EIO, EPIPE): the file
-    still gets every line, and says so once.
+    that takes no more (the terminal hung up, the pipe's reader died: EIO, EPIPE) or none at
+    all (started with it closed): the file still gets every line, and says so once.
     """
 
     def __init__(self, log_file: Path | None = None, stream: IO[str] | None = None) -> None:
-        self.stream = stream if stream is not None else sys.stderr
+        self.stream: IO[str] | None = stream if stream is not None else sys.stderr
         # Unbuffered: a line the disk refused is not kept back to come out half, later.
         self.file = open(log_file, "ab", buffering=0) if log_file else None  # noqa: SIM115
         self.log_file = log_file
@@ -38,6 +39,8 @@ class EventLog:
 
     def _to_stream(self, line: str) -> None:
         try:
+            if self.stream is None:  # started with its stderr closed (`2>&-`): no sys.stderr
+                raise OSError(errno.EBADF, "stderr is closed")
             self.stream.write(line)
             self.stream.flush()
         except (OSError, ValueError) as exc:  # ValueError: the stream was closed under us

@@ -58,19 +58,25 @@ def test_a_stderr_that_takes_no_more_lines_leaves_the_log_file_whole(tmp_path, m
     assert lines[0]["detail"]
 
 
-def test_serve_goes_on_when_its_stderr_pipe_breaks(tmp_path):
+@pytest.mark.parametrize("stderr", ["reader gone", "closed"])
+def test_serve_goes_on_when_its_stderr_takes_no_lines(tmp_path, stderr):
     profile = write_profile(tmp_path)
     log_file = tmp_path / "ncpost.log"
-    read, write = os.pipe()
-    serve = subprocess.Popen(
-        [sys.executable, "-m", "ncpost", "serve", "--profile", str(profile), "--log-file",
-         str(log_file)], stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL, stderr=write,
-        cwd=tmp_path)
-    os.close(write)
-    try:
+    command = [sys.executable, "-m", "ncpost", "serve", "--profile", str(profile), "--log-file",
+               str(log_file)]
+    if stderr == "closed":  # started by something that closed it (`2>&-`)
+        serve = subprocess.Popen(["sh", "-c", 'exec "$@" 2>&-', "sh", *command],
+                                 stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                 cwd=tmp_path)
+    else:
+        read, write = os.pipe()
+        serve = subprocess.Popen(command, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL,
+                                 stderr=write, cwd=tmp_path)
+        os.close(write)
         with open(read, encoding="utf-8") as reader:
             assert json.loads(reader.readline())["event"] == "master_ready"
         # the reader is gone: the next line to stderr is EPIPE
+    try:
         job = tmp_path / "jobs" / "O1234.nc"
         for part in (1, 2):
             write_record(tmp_path / "inbox", f"{part:06d}.json", record_text(part, "9.4385"))
