@@ -7,15 +7,19 @@ from __future__ import annotations
 import io
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
 import sys
 from collections.abc import Callable
+from decimal import Decimal
 from pathlib import Path
 
 import pytest
 from support.service import (
+    HEADER,
+    MASTER,
     InProcessService,
     Serve,
     alarm_list,
@@ -25,6 +29,7 @@ from support.service import (
     wait_until,
     write_profile,
     write_record,
+    x_values,
 )
 
 from ncpost.loop.log import EventLog
@@ -281,3 +286,78 @@ def test_a_second_serve_on_the_same_inbox_with_its_own_state_is_refused(tmp_path
     # once the first is gone, the inbox is free
     with Serve(profile, "--state", str(tmp_path / "state2")) as second:
         assert second.stop() == 0
+
+
+# --- the faults one after another, on one real service -------------------------------------------
+def assert_master_with_x_shifted(program: str) -> None:
+    """The master byte for byte but its header line and X values, each shifted by the
+    header's OFFSET."""
+    header = HEADER.search(program)
+    assert header is not None
+    offset = Decimal(header.group(3))
+    lines = program.splitlines(keepends=True)
+    assert lines.pop(2).startswith("(NCPOST PART=")
+    master = MASTER.splitlines(keepends=True)
+    assert [X_NUMBER.sub("X", line) for line in lines] == [X_NUMBER.sub("X", line)
+                                                           for line in master]
+    assert [x - m for x, m in zip(x_values(program), x_values(MASTER), strict=True)] == \
+        [offset] * len(x_values(MASTER))
+
+
+X_NUMBER = re.compile(r"X-?\d+\.\d*")
+
+
+@pytest.mark.slow
+def test_one_service_through_the_faults_one_after_another_loses_nothing(tmp_path):
+    profile = write_profile(tmp_path)
+    inbox, jobs, master = tmp_path / "inbox", tmp_path / "jobs", tmp_path / "master.nc"
+    job = jobs / "O1234.nc"
+    programs: dict[int, str] = {}
+
+    def part(k: int, *, due: bool = True) -> None:
+        write_record(inbox, f"{k:06d}.json", record_text(k, f"9.43{80 + k % 7}"))
+        if due:
+            take(k)
+
+    def take(k: int) -> None:
+        wait_until(lambda: (h := program_header(job)) and h[0] == k + 1,
+                   what=f"the program for part {k + 1}")
+        programs[k + 1] = job.read_text()
+
+    with Serve(profile) as serve:
+        assert serve.proc is not None
+        part(1)
+        serve.proc.send_signal(signal.SIGSTOP)
+        part(2, due=False)
+        part(3, due=False)
+        serve.proc.send_signal(signal.SIGCONT)
+        take(3)
+        shutil.rmtree(jobs)  # the job folder gone (a share unmounted)
+        part(4, due=False)
+        wait_until(lambda: serve.events("drop_failed"), what="the drop failing")
+        jobs.mkdir()
+        take(4)
+        inbox.rename(tmp_path / "inbox.old")  # the inbox moved away and made again
+        inbox.mkdir()
+        part(5)
+        serve.proc.send_signal(signal.SIGHUP)
+        part(6)
+        master.write_text(MASTER[: MASTER.index("M30")])  # the master cut short
+        part(7, due=False)
+        wait_until(lambda: [e for e in serve.events("alarm") if e["kind"] == "master_refused"],
+                   what="the master refused")
+        assert program_header(job)[0] == 7  # the last good program stays
+        master.write_text(MASTER)
+        take(7)
+        part(8)
+        assert serve.stop() == 0
+    raised = [e["kind"] for e in serve.events("alarm")]
+    assert raised == ["jobs_unwritable", "inbox_unavailable", "master_refused"]
+    assert len(serve.events("alarm_cleared")) == 3
+    assert [e["part"] for e in serve.events("decision")] == list(range(1, 9))
+    assert sorted(p.name for p in (tmp_path / "state" / "archive").glob("*.json")) == [
+        f"{k:06d}.json" for k in range(1, 9)]
+    # part 2 was decided while paused, before part 3: only the newest program was dropped
+    assert sorted(inbox.glob("*.json")) == [] and sorted(programs) == [2, *range(4, 10)]
+    for program in programs.values():
+        assert_master_with_x_shifted(program)
