@@ -34,30 +34,58 @@ PROFILES = {
 }
 DIGITS = "0123456789"
 
+# Each strategy is made once, here: made inside a draw, Hypothesis validated a new strategy
+# object on every draw (11.5 of this module's 15.6 s went to generating the programs)
+ONE_IN_20 = st.integers(0, 19)
+DECIMALS = {limit: st.one_of(st.integers(0, 4), st.integers(5, 13), st.integers(0, limit))
+            for limit in (MAX_DIGITS, MAX_DIGITS + 2)}
+POINT_OR_NONE = st.sampled_from([".", ".", ".", ""])
+SIGN = st.sampled_from(["", "", "-", "+"])
+LETTER = st.sampled_from("Xx")
+SINUMERIK_FORM = st.sampled_from(["{}", "{}", "{}", "=AC({})", "=ac({})", "=IC({})", "={}"])
+SPACE = st.sampled_from(["", "", " ", "\t"])
+MODES = st.sampled_from(["G90 G18 ", "G90 G18 ", ""])
+LINE_COUNT = st.integers(1, 30)
+KIND = st.sampled_from(["move"] * 8 + ["g91", "g90", "comment", "m"])
+CODE = st.sampled_from(["", "G1 ", "G01 ", "G0 ", "g1 "])
+M_LINE = st.sampled_from(["M8", "S1000 M3", "F100."])
+EOL = st.sampled_from(["\n", "\r\n"])
+DIALECT = st.sampled_from(DIALECTS)
+PROFILE = {dialect: st.sampled_from(nc) for dialect, nc in PROFILES.items()}
+
+
+def digits(count: int) -> st.SearchStrategy[str]:
+    return st.text(DIGITS, min_size=count, max_size=count)  # cached by Hypothesis (hashable)
+
 
 @st.composite
 def numbers(draw: st.DrawFn, dialect: str) -> str:
     """A number as a programmer may write it: up to the reader's limit, now and then past it."""
-    limit = MAX_DIGITS + 2 if draw(st.integers(0, 19)) == 0 else MAX_DIGITS
-    decimals = draw(st.one_of(st.integers(0, 4), st.integers(5, 13), st.integers(0, limit)))
+    limit = MAX_DIGITS + 2 if draw(ONE_IN_20) == 0 else MAX_DIGITS
+    decimals = draw(DECIMALS[limit])
     whole = draw(st.integers(0 if decimals else 1, max(0 if decimals else 1,
                                                         min(6, limit - decimals))))
-    whole_digits = draw(st.text(DIGITS, min_size=whole, max_size=whole))  # 0-padding too
-    fraction = draw(st.text(DIGITS, min_size=decimals, max_size=decimals))
+    whole_digits = draw(digits(whole))  # 0-padding too
+    fraction = draw(digits(decimals))
     # `10.` or `10`: FANUC refuses the second unless the profile says how it reads
-    point = "." if decimals else draw(st.sampled_from([".", ".", ".", ""]))
-    sign = draw(st.sampled_from(["", "", "-", "+"]))
+    point = "." if decimals else draw(POINT_OR_NONE)
+    sign = draw(SIGN)
     return f"{sign}{whole_digits}{point}{fraction}"
+
+
+NUMBERS = {dialect: numbers(dialect) for dialect in DIALECTS}
 
 
 @st.composite
 def x_words(draw: st.DrawFn, dialect: str) -> str:
-    value = draw(numbers(dialect))
-    letter = "X" if dialect == "fanuc" else draw(st.sampled_from("Xx"))
+    value = draw(NUMBERS[dialect])
+    letter = "X" if dialect == "fanuc" else draw(LETTER)
     if dialect == "sinumerik":
-        form = draw(st.sampled_from(["{}", "{}", "{}", "=AC({})", "=ac({})", "=IC({})", "={}"]))
-        return letter + form.format(value)
-    return letter + draw(st.sampled_from(["", "", " ", "\t"])) + value
+        return letter + draw(SINUMERIK_FORM).format(value)
+    return letter + draw(SPACE) + value
+
+
+X_WORDS = {dialect: x_words(dialect) for dialect in DIALECTS}
 
 
 @st.composite
@@ -65,35 +93,38 @@ def programs(draw: st.DrawFn, dialect: str) -> str:
     """An absolute start (or one that relies on the start-up modes), then moves, G90/G91
     sections, comments, M codes."""
     comment = "; c" if dialect == "sinumerik" else "(c)"
-    modes = draw(st.sampled_from(["G90 G18 ", "G90 G18 ", ""]))
-    lines = [f"{modes}G0 X{draw(numbers(dialect)).lstrip('+-') or '1.'} Z1."]
-    for _ in range(draw(st.integers(1, 30))):
-        kind = draw(st.sampled_from(["move"] * 8 + ["g91", "g90", "comment", "m"]))
+    x_word = X_WORDS[dialect]
+    lines = [f"{draw(MODES)}G0 X{draw(NUMBERS[dialect]).lstrip('+-') or '1.'} Z1."]
+    for _ in range(draw(LINE_COUNT)):
+        kind = draw(KIND)
         if kind == "move":
-            code = draw(st.sampled_from(["", "G1 ", "G01 ", "G0 ", "g1 "]))
+            code = draw(CODE)
             if dialect == "fanuc":
                 code = code.upper()
-            line = f"{code}{draw(x_words(dialect))} Z1.5"
+            line = f"{code}{draw(x_word)} Z1.5"
             if draw(st.booleans()):
                 line += " " + comment
         elif kind == "g91":
-            line = f"G91 G1 {draw(x_words(dialect))}"
+            line = f"G91 G1 {draw(x_word)}"
         elif kind == "g90":
-            line = f"G90 G0 {draw(x_words(dialect))}"
+            line = f"G90 G0 {draw(x_word)}"
         elif kind == "comment":
             line = comment
         else:
-            line = draw(st.sampled_from(["M8", "S1000 M3", "F100."]))
+            line = draw(M_LINE)
         lines.append(line)
     lines.append("M30")
-    eol = draw(st.sampled_from(["\n", "\r\n"]))
+    eol = draw(EOL)
     return eol.join(lines) + eol
+
+
+PROGRAMS = {dialect: programs(dialect) for dialect in DIALECTS}
 
 
 @st.composite
 def cases(draw: st.DrawFn) -> tuple[str, dict, str]:
-    dialect = draw(st.sampled_from(DIALECTS))
-    return dialect, draw(st.sampled_from(PROFILES[dialect])), draw(programs(dialect))
+    dialect = draw(DIALECT)
+    return dialect, draw(PROFILE[dialect]), draw(PROGRAMS[dialect])
 
 
 offsets = st.one_of(

@@ -54,19 +54,27 @@ def profile(dialect: str, nc: dict):
     return profile_from_dict({"nc": {"dialect": dialect, **nc}})
 
 
+# made once (a strategy made inside a draw is validated anew on every draw: slow)
+DIALECT = st.sampled_from(sorted(EXTRA))
+PROGRAMS = {dialect: dialect_programs(dialect) for dialect in EXTRA}
+SINUMERIK_PROGRAMS = sinumerik_programs()
+EXTRA_LINE = {dialect: st.sampled_from(lines) for dialect, lines in EXTRA.items()}
+PROFILE = {dialect: st.sampled_from(nc) for dialect, nc in PROFILES.items()}
+
+
 @st.composite
 def cases(draw: st.DrawFn) -> tuple[str, dict, bytes]:
-    dialect = draw(st.sampled_from(sorted(EXTRA)))
-    text = draw(sinumerik_programs() if dialect == "sinumerik" and draw(st.booleans())
-                else dialect_programs(dialect))
+    dialect = draw(DIALECT)
+    text = draw(SINUMERIK_PROGRAMS if dialect == "sinumerik" and draw(st.booleans())
+                else PROGRAMS[dialect])
     eol = "\r\n" if text.endswith("\r\n") else "\n"
     lines = text.split(eol)[:-1]
     for _ in range(draw(st.integers(0, 4))):
-        extra = draw(st.sampled_from(EXTRA[dialect])).format(v=f"{draw(st.integers(0, 99))}.5")
+        extra = draw(EXTRA_LINE[dialect]).format(v=f"{draw(st.integers(0, 99))}.5")
         lines.insert(draw(st.integers(1, len(lines) - 1)), extra)
     end = "" if draw(st.integers(0, 5)) == 0 else eol  # "": the last line is not ended
     master = (eol.join(lines) + end).encode(ENCODING, ERRORS)  # \udcff: a raw byte 0xff
-    return dialect, draw(st.sampled_from(PROFILES[dialect])), master
+    return dialect, draw(PROFILE[dialect]), master
 
 
 offsets = st.one_of(

@@ -27,9 +27,10 @@ def run(text: str, offset: Decimal, dialect: str, fast: bool = True, **nc: objec
 
 
 def dialect_programs(places: int | None = None):
-    return st.sampled_from(DIALECTS).flatmap(
-        lambda dialect: st.tuples(st.just(dialect), programs(dialect, places))
-    )
+    # one_of over strategies made once, not flatmap (which made and validated a new strategy
+    # on every draw); the same choice of a dialect, evenly
+    return st.one_of([st.tuples(st.just(dialect), programs(dialect, places))
+                      for dialect in DIALECTS])
 
 
 offsets = st.decimals(min_value="-0.05", max_value="0.05", places=4)
