@@ -29,6 +29,22 @@ class Overran(BaseException):
     `except Exception` (its loop's guard, `ncpost.cli.run`'s last line of defence) lets it by."""
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The suite runs on two workers (pytest-xdist, `-n 2 --dist loadgroup` in pyproject.toml),
+    each test wherever a worker is free, except: every test of the real LinuxCNC
+    (tests/controls) on one worker (only one LinuxCNC runs per machine, and their session's
+    sim is shared), and a module with a module-scoped fixture (a packaging venv, a Chromium, a
+    bench run) on one worker, so that the fixture is made once."""
+    for item in items:
+        path = Path(item.path).relative_to(Path(__file__).parent)
+        if path.parts[0] == "controls":
+            item.add_marker(pytest.mark.xdist_group("linuxcnc"))
+        elif any(definition.scope == "module"
+                 for definitions in item._fixtureinfo.name2fixturedefs.values()
+                 for definition in definitions):
+            item.add_marker(pytest.mark.xdist_group(path.as_posix()))
+
+
 @pytest.fixture
 def cli(capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch):
     """`cli(*args, cwd=None, timeout=60)`: the command line run in this process, as
