@@ -153,6 +153,18 @@ def sample_statuses(program: str) -> list[bool]:
     return statuses
 
 
+def test_the_oracle_keeps_its_tool_table_out_of_the_users_home(
+        rs274: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """rs274 maps its tool table at $HOME/.tool.mmap: two runs on the same file (the suite's
+    two workers, another suite) died of SIGBUS now and then. Each run has a HOME of its own."""
+    home = tmp_path / "home"
+    home.mkdir()
+    monkeypatch.setenv("HOME", str(home))
+    (tmp_path / "run").mkdir()
+    assert canonical(rs274, "G21 G90\nG0 X1\nM2\n", tmp_path / "run", "p.ngc")
+    assert list(home.iterdir()) == []
+
+
 @pytest.mark.parametrize("offset", ["0.004", "-0.0037", "0.0001"])
 def test_oracle_on_the_sample_program(rs274: str, tmp_path: Path, offset: str) -> None:
     master = (SAMPLES / "insert_35deg_linuxcnc.ngc").read_text(encoding="utf-8")

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import hashlib
 import shutil
-import subprocess
 from decimal import Decimal
 from pathlib import Path
 
 import pytest
+from support.gcode import run_rs274
 from support.run import ROOT
 
 from ncpost.gcode.program_end import missing_end
@@ -100,8 +100,7 @@ def rs274_ends(program: bytes, folder: Path) -> bool:
     """rs274 runs the file to a program end (M2/M30) or its closing %, without an error."""
     path = folder / "p.ngc"
     path.write_bytes(program)
-    done = subprocess.run([RS274, "-g", str(path)], capture_output=True, text=True, cwd=folder,
-                          timeout=30)  # type: ignore[list-item]
+    done = run_rs274(RS274, path, timeout=30)  # type: ignore[arg-type]
     ended = "PROGRAM_END()" in done.stdout or "FINISH()" in done.stdout
     return done.returncode == 0 and ended
 

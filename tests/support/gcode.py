@@ -3,6 +3,7 @@ interpreter (`rs274 -g`, the `rs274` fixture in tests/conftest.py) as the oracle
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 from collections.abc import Callable
@@ -41,11 +42,21 @@ _CANON = re.compile(r"\s*\d+ N\.{5} (\w+)\((.*)\)\s*$")
 MOVES = {"STRAIGHT_TRAVERSE", "STRAIGHT_FEED", "ARC_FEED"}
 
 
+def run_rs274(rs274: str, path: Path, timeout: float = 60) -> subprocess.CompletedProcess[str]:
+    """`rs274 -g PATH` in PATH's folder, with a HOME of its own there: rs274 maps its tool
+    table at $HOME/.tool.mmap, and two runs on one file (the suite's two workers, another
+    suite) died of SIGBUS now and then (2 of 40 pairs on this machine; 0 of 60 apart)."""
+    home = path.parent / ".rs274-home"
+    home.mkdir(exist_ok=True)
+    return subprocess.run([rs274, "-g", str(path)], capture_output=True, text=True,
+                          cwd=path.parent, env={**os.environ, "HOME": str(home)},
+                          timeout=timeout, check=False)
+
+
 def canonical(rs274: str, program: str, folder: Path, name: str) -> list[tuple[str, list[str]]]:
     path = folder / name
     path.write_text(program, encoding="utf-8", newline="")
-    done = subprocess.run([rs274, "-g", str(path)], capture_output=True, text=True, cwd=folder,
-                          timeout=60, check=False)
+    done = run_rs274(rs274, path)
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
     calls = []
     for line in done.stdout.splitlines():
