@@ -34,15 +34,26 @@ def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     each test wherever a worker is free, except: every test of the real LinuxCNC
     (tests/controls) on one worker (only one LinuxCNC runs per machine, and their session's
     sim is shared), and a module with a module-scoped fixture (a packaging venv, a Chromium, a
-    bench run) on one worker, so that the fixture is made once."""
+    bench run) on one worker, so that the fixture is made once. The LinuxCNC tests run first,
+    then the slow ones, the short ones last: they fill the gaps, and no worker is left with a
+    long test at the end while the other idles. A group keeps its tests together."""
+    groups: dict[pytest.Item, str] = {}
     for item in items:
         path = Path(item.path).relative_to(Path(__file__).parent)
         if path.parts[0] == "controls":
-            item.add_marker(pytest.mark.xdist_group("linuxcnc"))
+            groups[item] = "linuxcnc"
         elif any(definition.scope == "module"
                  for definitions in item._fixtureinfo.name2fixturedefs.values()
                  for definition in definitions):
-            item.add_marker(pytest.mark.xdist_group(path.as_posix()))
+            groups[item] = path.as_posix()
+        if item in groups:
+            item.add_marker(pytest.mark.xdist_group(groups[item]))
+    rank: dict[str, int] = {}
+    for item in items:
+        own = 0 if groups.get(item) == "linuxcnc" else 1 if item.get_closest_marker("slow") else 2
+        group = groups.get(item, item.nodeid)
+        rank[group] = min(rank.get(group, own), own)
+    items.sort(key=lambda item: rank[groups.get(item, item.nodeid)])  # stable: else as found
 
 
 @pytest.fixture
