@@ -40,7 +40,7 @@ def linuxcnc_program() -> str:
 
 def copy_sim_files(folder: Path) -> Path:
     """The shipped sim configuration copied into `folder`; returns the INI path."""
-    source = resources.files("ncpost.controls.linuxcnc") / "sim"
+    source = resources.files("ncpost.controls.linuxcnc") / "sim_config"
     for name in SIM_FILES:
         (folder / name).write_bytes((source / name).read_bytes())
     (folder / "headless.py").chmod(0o755)
