@@ -14,7 +14,7 @@ from __future__ import annotations
 import csv
 import math
 import re
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 
@@ -61,16 +61,50 @@ def _number(text: str, column: str, source: str, line: int) -> float:
 FEATURE_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}")
 
 
+COLUMNS = ("part", "feature", "dimension", "gauge_error", "event", "noise_free")
+
+
+def _rows(text: str, source: str) -> Iterator[tuple[int, list[str]]]:
+    """(line number, fields) of each row, strictly: a stray or unclosed quote is an error,
+    not a field silently glued to the next lines."""
+    reader = csv.reader(text.splitlines(), strict=True)
+    try:
+        for row in reader:
+            yield reader.line_num, row
+    except csv.Error as exc:
+        raise BadInput(f"not valid CSV: {exc}", source=source, line=reader.line_num) from None
+
+
+def _header(row: list[str], source: str) -> dict[str, int]:
+    """Column name -> index; a repeated or unknown column is refused: the reader would use one
+    copy and drop the other, or silently ignore a misspelt `gauge_error`."""
+    header = [h.strip() for h in row]
+    for column in ("part", "dimension"):
+        if column not in header:
+            raise BadInput(f"missing column '{column}' (header is: {','.join(header)})",
+                           source=source, line=1)
+    index: dict[str, int] = {}
+    for i, name in enumerate(header):
+        if name in index:
+            raise BadInput(f"column {name!r} appears twice (header is: {','.join(header)})",
+                           source=source, line=1)
+        if name not in COLUMNS:
+            raise BadInput(f"unknown column {name!r} (known: {', '.join(COLUMNS)})",
+                           source=source, line=1)
+        index[name] = i
+    return index
+
+
 def series_features(text: str, source: str = "<series>") -> tuple[str, ...]:
     """The features of a series with a `feature` column, in the order they first come; ()
     for a series of one feature."""
-    reader = csv.reader(text.splitlines())
-    header = [h.strip() for h in next(reader, [])]
+    rows = _rows(text, source)
+    header = [h.strip() for h in next(rows, (1, []))[1]]
     if "feature" not in header:
         return ()
     column = header.index("feature")
     names: dict[str, None] = {}
-    for line_no, row in enumerate(reader, start=2):
+    for line_no, row in rows:
         if not row or all(not cell.strip() for cell in row):
             continue
         name = row[column].strip() if column < len(row) else ""
@@ -87,13 +121,8 @@ def parse_series(text: str, source: str = "<series>", feature: str | None = None
     lines = text.splitlines()
     if not any(line.strip() for line in lines):
         raise BadInput("empty file: expected a header 'part,dimension'", source=source)
-    reader = csv.reader(lines)
-    header = [h.strip() for h in next(reader)]
-    for column in ("part", "dimension"):
-        if column not in header:
-            raise BadInput(f"missing column '{column}' (header is: {','.join(header)})",
-                           source=source, line=1)
-    index = {name: i for i, name in enumerate(header)}
+    rows = _rows(text, source)
+    index = _header(next(rows)[1], source)
     if "feature" in index:
         known = series_features(text, source)
         if feature is None or feature not in known:
@@ -106,11 +135,11 @@ def parse_series(text: str, source: str = "<series>", feature: str | None = None
     errors: list[float] = []
     events: list[EventKind | None] = []
     noise_free: list[float] = []
-    for line_no, row in enumerate(reader, start=2):
+    for line_no, row in rows:
         if not row or all(not cell.strip() for cell in row):
             continue
-        if len(row) != len(header):
-            raise BadInput(f"expected {len(header)} fields, found {len(row)}", source=source,
+        if len(row) != len(index):
+            raise BadInput(f"expected {len(index)} fields, found {len(row)}", source=source,
                            line=line_no)
         if "feature" in index and row[index["feature"]].strip() != feature:
             continue
@@ -148,10 +177,17 @@ def _event(text: str, source: str, line: int) -> EventKind | None:
 
 
 def _read(path: Path) -> str:
+    """The file's text; UTF-8, with or without the byte order mark a spreadsheet writes."""
     try:
-        return path.read_text(encoding="utf-8")
-    except (OSError, UnicodeDecodeError) as exc:
+        data = path.read_bytes()
+    except OSError as exc:
         raise BadInput(f"cannot read series: {exc.strerror or exc}", source=path) from None
+    try:
+        return data.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        line = data[:exc.start].count(b"\n") + 1
+        raise BadInput(f"not UTF-8 text: byte 0x{data[exc.start]:02x}", source=path,
+                       line=line) from None
 
 
 def load_series(path: str | Path, feature: str | None = None) -> Series:

@@ -144,6 +144,11 @@ def test_cli_csv_columns_and_output_file(tmp_path, cli):
          "x.csv:3: column 'event': 'dressing' is not an event (known: dress, wheel_change, "
          "restart, new_batch)"),
         ("part,dimension,noise_free\n1,9.4,x\n", "x.csv:2: column 'noise_free': 'x' is not a"),
+        ("part,dimension,dimension\n1,9.4,9.5\n",
+         "x.csv:1: column 'dimension' appears twice"),
+        ("part,dimension,gauge_eror\n1,9.4,0.01\n", "x.csv:1: unknown column 'gauge_eror'"),
+        ("part,dimension\n1,9.4\n2,\"9.41\n", "x.csv:3: not valid CSV: unexpected end"),
+        ("part,dimension\n1,9.4\n2,\"9.4\"1\n", "x.csv:3: not valid CSV: ',' expected"),
     ],
 )
 def test_bad_series_exit_2_with_one_line(tmp_path, content, expected, cli):
@@ -155,6 +160,28 @@ def test_bad_series_exit_2_with_one_line(tmp_path, content, expected, cli):
     assert len(lines) == 1 and lines[0].startswith(f"ncpost: {expected}"), proc.stderr
     assert not (tmp_path / "out.csv").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["x.csv"]
+
+
+@pytest.mark.parametrize(
+    ("content", "where"),
+    [(b"part,dimension\n1,9.4\xb5\n", "2: not UTF-8 text: byte 0xb5"),   # latin-1 micro sign
+     (b"\xff\xfep\x00a\x00r\x00t\x00\n\x00", "1: not UTF-8 text: byte 0xff"),  # UTF-16
+     (b"part,dimension\n1,9.4\n\n2,9.4\n3,\xe9\n", "5: not UTF-8 text: byte 0xe9")],
+)
+def test_series_not_utf8_is_exit_2_naming_line_and_byte(tmp_path, content, where, cli):
+    (tmp_path / "x.csv").write_bytes(content)
+    proc = cli("replay", "x.csv", "--json", cwd=tmp_path)
+    assert proc.returncode == 2, proc.stderr
+    assert proc.stderr.strip().splitlines() == [f"ncpost: x.csv:{where}"], proc.stderr
+
+
+def test_series_with_a_spreadsheets_byte_order_mark_reads_as_without(tmp_path, cli):
+    text = (DATA / "paper_step.csv").read_text()
+    (tmp_path / "bom.csv").write_bytes(b"\xef\xbb\xbf" + text.encode())
+    with_bom = cli("replay", "bom.csv", "--json", cwd=tmp_path)
+    without = cli("replay", DATA / "paper_step.csv", "--json")
+    assert with_bom.returncode == 0, with_bom.stderr
+    assert with_bom.stdout == without.stdout
 
 
 @pytest.mark.parametrize(
