@@ -43,7 +43,8 @@ FEATURE_NAME = r"^[A-Za-z0-9_-]{1,32}$"
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(frozen=True, extra="forbid")
+    # inf and nan are valid TOML floats but never a valid size, limit or factor
+    model_config = ConfigDict(frozen=True, extra="forbid", allow_inf_nan=False)
 
 
 class Process(_Section):

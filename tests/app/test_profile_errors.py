@@ -114,3 +114,43 @@ def test_hold_on_with_a_bad_kind_exits_2_quoting_it(tmp_path: Path) -> None:
     assert done.stderr.startswith(f"ncpost: {path}: key 'service.hold_on.1': Input should be")
     assert done.stderr.rstrip().endswith("(got 'wheel_on_fire')")
     assert done.stderr.count("\n") == 1
+
+
+def _replaced(data: Any, old: float, new: float) -> Any:
+    if isinstance(data, dict):
+        return {k: _replaced(v, old, new) for k, v in data.items()}
+    if isinstance(data, list):
+        return [_replaced(v, old, new) for v in data]
+    return new if data == old and type(data) is float else data
+
+
+def float_cases() -> list[tuple[str, float, dict[str, Any]]]:
+    """(dotted key, inf or nan, the file's data) for every float key (those bad_values gives
+    -7.5) and a law parameter: TOML has `inf` and `nan`, none of which is a size, a limit or a
+    factor."""
+    floats = [(key, data) for key, value, data in CASES if value == -7.5]
+    floats.append(("law.params.rho", {"law": {"params": {"rho": -7.5}}}))
+    return [(key, value, _replaced(data, -7.5, value)) for key, data in floats
+            for value in (float("inf"), float("-inf"), float("nan"))]
+
+
+FLOAT_CASES = float_cases()
+
+
+@pytest.mark.parametrize(("key", "value", "data"), FLOAT_CASES,
+                         ids=[f"{k}={v!r}" for k, v, _ in FLOAT_CASES])
+def test_no_float_key_takes_inf_or_nan(tmp_path: Path, key: str, value: float,
+                                       data: dict) -> None:
+    path = tmp_path / "shop.toml"
+    path.write_text(dump_toml(data))
+    with pytest.raises(BadInput) as caught:
+        load_profile(path)
+    line = caught.value.one_line()
+    assert line.startswith(f"{path}: key '{key}'") and f"(got {value!r})" in line, line
+
+
+def test_the_float_cases_cover_the_limits_and_factors() -> None:
+    keys = {key for key, _, _ in FLOAT_CASES}
+    assert {"process.desired", "process.tolerance", "law.c_max", "law.com_limit", "law.e_lim",
+            "axis.axis_per_dimension", "axis.resolution", "law.params.rho",
+            "feature.od3.desired", "feature.od3.law.c_max"} <= keys, sorted(keys)
