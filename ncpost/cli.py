@@ -69,14 +69,16 @@ def replay(
     """Closed-loop replay of a law on an uncompensated series."""
     from ncpost.fsutil import atomic_write_text
     from ncpost.laws import make_law
-    from ncpost.profile import load_profile
+    from ncpost.profile import LAW_SETTINGS, load_profile, with_law_settings
     from ncpost.sim.replay import replay as run_replay
     from ncpost.sim.series import load_series
 
     whole = load_profile(profile)
     name = feature or whole.features[0].name
     prof = whole.for_feature(name)  # the feature's desired, tolerance, law and axis factor
-    the_law = make_law(prof, law, parse_params(param))
+    params = parse_params(param)
+    prof = with_law_settings(prof, {k: params.pop(k) for k in LAW_SETTINGS if k in params})
+    the_law = make_law(prof, law, params)
     data = load_series(series, name)
     if queue is not None and queue < 0:
         raise BadInput("--queue must be >= 0", key="--queue")

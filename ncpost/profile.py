@@ -541,6 +541,30 @@ def _got(problem: str, key: str, data: dict[str, Any], given: Any) -> str:
     return "" if quoted else f" (got {shown})"
 
 
+# The [law] values a replay's `--param` may set beside the law's own parameters.
+LAW_SETTINGS = ("e_lim", "c_max", "com_limit")
+
+
+def with_law_settings(profile: Profile, values: dict[str, float]) -> Profile:
+    """`profile` with [law] `e_lim`, `c_max`, `com_limit` set from `values`, checked as a
+    profile's are (`e_lim` below the tolerance, ...); a bad value names its key."""
+    if not values:
+        return profile
+    try:
+        law = LawSettings.model_validate({**profile.law.model_dump(), **values})
+        copy = profile.model_copy(update={"law": law})
+        copy._consistent()
+    except ValidationError as exc:
+        first = exc.errors()[0]
+        raise BadInput(f"{first['msg']} (got {first['input']!r})",
+                       key=str(first["loc"][0])) from None
+    except ValueError as exc:
+        key, _, problem = str(exc).partition(": ")
+        raise BadInput(problem, key=key.rsplit(".", 1)[-1]) from None
+    copy._source = profile._source
+    return copy
+
+
 def profile_from_dict(data: dict[str, Any], source: str | Path = "<profile>") -> Profile:
     try:
         profile = Profile.model_validate(data)

@@ -267,3 +267,28 @@ def test_cli_tells_the_law_the_events_unless_asked_not_to(cli):
     assert told.returncode == plain.returncode == 0, told.stderr + plain.stderr
     assert json.loads(told.stdout)["in_tolerance_after_first"] == 118  # dressings 71, 106 good
     assert json.loads(plain.stdout)["in_tolerance_after_first"] == 117
+
+
+@pytest.mark.parametrize(("key", "value"), [("e_lim", "0.001"), ("c_max", "0.002"),
+                                            ("com_limit", "0.004")])
+def test_param_sets_the_law_settings_as_the_profile_would(tmp_path, key, value, cli):
+    """`--param e_lim=...` (and c_max, com_limit): the names the laws document, as in
+    `[law]`; the replay is the one of a profile with that value."""
+    (tmp_path / "p.toml").write_text(f"[law]\n{key} = {value}\n")
+    by_param = cli("replay", DATA / "paper_step.csv", "--param", f"{key}={value}", "--json")
+    by_profile = cli("replay", DATA / "paper_step.csv", "-p", tmp_path / "p.toml", "--json")
+    default = cli("replay", DATA / "paper_step.csv", "--json")
+    assert by_param.returncode == 0, by_param.stderr
+    assert by_param.stdout == by_profile.stdout != default.stdout
+
+
+@pytest.mark.parametrize(("param", "expected"), [
+    ("e_lim=0.005", "key 'e_lim': 0.005 must be smaller than process.tolerance (0.005)"),
+    ("e_lim=-1", "key 'e_lim': Input should be greater than or equal to 0 (got -1.0)"),
+    ("c_max=0", "key 'c_max': Input should be greater than 0 (got 0.0)"),
+    ("com_limit=inf", "key 'com_limit': Input should be a finite number (got inf)"),
+])
+def test_bad_law_setting_param_is_exit_2_naming_it(param, expected, cli):
+    proc = cli("replay", DATA / "paper_step.csv", "--param", param, "--json")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [f"ncpost: <input>: {expected}"]
