@@ -70,6 +70,7 @@ def replay(
     from ncpost.fsutil import atomic_write_text
     from ncpost.laws import make_law
     from ncpost.profile import LAW_SETTINGS, load_profile, with_law_settings
+    from ncpost.sim.replay import check_gain
     from ncpost.sim.replay import replay as run_replay
     from ncpost.sim.series import load_series
 
@@ -83,7 +84,7 @@ def replay(
     if queue is not None and queue < 0:
         raise BadInput("--queue must be >= 0", key="--queue")
     q = prof.process.queue if queue is None else queue
-    result = run_replay(data, the_law, gain=gain, queue=q, events=events)
+    result = run_replay(data, the_law, gain=check_gain(gain), queue=q, events=events)
     if output is not None:
         atomic_write_text(output, result.to_csv())
     if as_json:
@@ -676,9 +677,10 @@ def bench(
 
     from ncpost.profile import load_profile
     from ncpost.sim.bench import load_scenarios, run_bench, run_limits, table
+    from ncpost.sim.replay import check_gain
 
-    if gain is not None and (gain != gain or gain == 0 or abs(gain) == float("inf")):
-        raise BadInput("--gain must be a finite number other than 0", key="--gain")
+    if gain is not None:
+        check_gain(gain)
     prof = load_profile(profile)
     suite = load_scenarios(scenarios)
     results = run_bench(suite, prof, gain=gain, events=events)

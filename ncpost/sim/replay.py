@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from decimal import Decimal
 from typing import Any
 
+from ncpost.errors import BadInput
 from ncpost.laws import Law, dec
 from ncpost.sim.series import Series
 
@@ -81,6 +82,13 @@ def _max_abs(rows: tuple[Row, ...]) -> float:
 
 # what the law is told of part i, given its true dimension and the gauge's first reading
 Tell = Callable[[int, Decimal, Decimal], Decimal]
+
+
+def check_gain(gain: float, key: str = "--gain") -> float:
+    """A plant gain: finite and not 0 (a plant that never answers the compensation)."""
+    if not math.isfinite(gain) or gain == 0:
+        raise BadInput(f"{key} must be a finite number other than 0 (got {gain!r})", key=key)
+    return gain
 
 
 def replay(

@@ -292,3 +292,13 @@ def test_bad_law_setting_param_is_exit_2_naming_it(param, expected, cli):
     proc = cli("replay", DATA / "paper_step.csv", "--param", param, "--json")
     assert proc.returncode == 2
     assert proc.stderr.strip().splitlines() == [f"ncpost: <input>: {expected}"]
+
+
+@pytest.mark.parametrize("gain", ["nan", "inf", "-inf", "0"])
+def test_replay_gain_not_finite_or_zero_is_exit_2_naming_it(gain, cli):
+    """As bench's --gain: a nan gain was reported as 'measured value nan' with no key."""
+    proc = cli("replay", DATA / "paper_step.csv", "--gain", gain, "--json")
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"ncpost: <input>: key '--gain': --gain must be a finite number other than 0 "
+        f"(got {float(gain)!r})"]
