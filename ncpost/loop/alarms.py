@@ -97,7 +97,7 @@ def raise_alarm(store: Store, alarm: NewAlarm) -> list[AlarmRaised | AlarmRepeat
         return []
     count = standing.count + 1
     message = f"the latest of {count} since {standing.raised_at}: {alarm.message}"
-    store.repeat_alarm(standing.id, message)
+    store.repeat_alarm(standing.id, message, alarm.part)
     return [AlarmRepeated(standing.id, alarm.kind, alarm.part, count, message)]
 
 

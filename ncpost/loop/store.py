@@ -23,7 +23,7 @@ from typing import Any
 from ncpost.errors import BadInput
 
 DB_NAME = "ncpost.db"
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 MAIN = "main"  # the one feature of a profile without [[feature]] tables (and of older states)
 
 # Each entry brings the schema from version i to i+1; never edit a released step, append one.
@@ -134,6 +134,21 @@ MIGRATIONS: tuple[str, ...] = (
     CREATE INDEX events_feature ON events(feature, id);
     -- an alarm about one input (a bad record, a rejected reading) counts the inputs of its run
     ALTER TABLE alarms ADD COLUMN times INTEGER NOT NULL DEFAULT 1;
+    """,
+    # 6: every input of an alarm is a row: its raising, and each further input of a counted
+    # alarm's run (whose row keeps the latest text only), so that the plant hears of every one
+    # (MQTT's alarm topic) and none is lost. An older state's alarms keep their ids here.
+    """
+    CREATE TABLE alarm_inputs (
+        id INTEGER PRIMARY KEY,
+        alarm_id INTEGER NOT NULL REFERENCES alarms(id),
+        times INTEGER NOT NULL,          -- the run's count with this input (1: raised)
+        part INTEGER,                    -- the part of this input, if it named one
+        message TEXT NOT NULL,           -- the alarm's message as it stood after this input
+        at TEXT NOT NULL
+    );
+    INSERT INTO alarm_inputs SELECT id, id, times, part, message, raised_at FROM alarms
+        ORDER BY id;
     """,
 )
 
@@ -697,15 +712,23 @@ class Store:
             "INSERT INTO alarms(kind, part, message, stops, raised_at, feature)"
             " VALUES(?,?,?,?,?,?)",
             (alarm.kind, alarm.part, alarm.message, int(alarm.stops), now(), alarm.feature))
-        return int(cur.lastrowid)
+        alarm_id = int(cur.lastrowid)
+        self._alarm_input(alarm_id, 1, alarm.part, alarm.message)
+        return alarm_id
 
-    def repeat_alarm(self, alarm_id: int, message: str) -> int:
-        """Inside a transaction: one more input of an open alarm's run, `message` the latest's
-        text; returns how many the run has now."""
+    def _alarm_input(self, alarm_id: int, times: int, part: int | None, message: str) -> None:
+        self.db.execute("INSERT INTO alarm_inputs(alarm_id, times, part, message, at)"
+                        " VALUES(?,?,?,?,?)", (alarm_id, times, part, message, now()))
+
+    def repeat_alarm(self, alarm_id: int, message: str, part: int | None = None) -> int:
+        """Inside a transaction: one more input (of `part`) of an open alarm's run, `message`
+        the latest's text; returns how many the run has now."""
         self.db.execute("UPDATE alarms SET times = times + 1, message = ? WHERE id = ?",
                         (message, alarm_id))
-        return int(self.db.execute("SELECT times FROM alarms WHERE id = ?",
-                                   (alarm_id,)).fetchone()[0])
+        times = int(self.db.execute("SELECT times FROM alarms WHERE id = ?",
+                                    (alarm_id,)).fetchone()[0])
+        self._alarm_input(alarm_id, times, part, message)
+        return times
 
     def alarms(self, *, open_only: bool = False) -> list[Alarm]:
         rows = self.db.execute(f"SELECT {_ALARM_COLS} FROM alarms ORDER BY id").fetchall()

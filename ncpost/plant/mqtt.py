@@ -2,7 +2,8 @@
 
 Topics: `ncpost/<machine>/<feature>/decision` (its `ncpost history --json` object plus
 "machine", "feature" and "id", the decision's number in the store), `ncpost/<machine>/alarm`
-(each alarm as it is raised), `ncpost/<machine>/status` (retained: `online`; `offline` is the
+(each alarm as it is raised, and each further input of a counted alarm's run, with its
+`count`), `ncpost/<machine>/status` (retained: `online`; `offline` is the
 last will and the clean stop), `ncpost/<machine>/alarms` (retained: the open alarms now),
 `ncpost/<machine>/summary` (retained: what the plant page shows of the machine).
 
@@ -107,16 +108,19 @@ class Outbox:
             topic = f"ncpost/{self.machine}/{feature}/decision"
             body = {**obj, "machine": self.machine, "feature": feature, "id": row_id}
             return Message(stream, row_id, topic, _payload(body))
+        # every input of an alarm: its raising (count 1) and each further one of a counted
+        # alarm's run (bad records in a row), which the retained `alarms` only sums up
         row = self.store.db.execute(
-            "SELECT id, kind, part, message, stops, raised_at FROM alarms WHERE id > ? ORDER BY"
-            " id LIMIT 1", (after,)).fetchone()
+            "SELECT i.id, i.alarm_id, a.kind, i.part, i.message, a.stops, a.raised_at, i.times"
+            " FROM alarm_inputs i JOIN alarms a ON a.id = i.alarm_id WHERE i.id > ?"
+            " ORDER BY i.id LIMIT 1", (after,)).fetchone()
         if row is None:
             return None
-        alarm_id, kind, part, text, stops, raised_at = row
+        row_id, alarm_id, kind, part, text, stops, raised_at, times = row
         body = {"id": alarm_id, "kind": kind, "part": part, "message": text,
-                "stops_compensation": bool(stops), "raised_at": raised_at,
+                "stops_compensation": bool(stops), "raised_at": raised_at, "count": times,
                 "machine": self.machine}
-        return Message(stream, alarm_id, f"ncpost/{self.machine}/alarm", _payload(body))
+        return Message(stream, row_id, f"ncpost/{self.machine}/alarm", _payload(body))
 
     def done(self, *messages: Message) -> None:
         """The broker has them (each stream's in order): durably past them, in one commit."""

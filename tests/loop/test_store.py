@@ -15,11 +15,11 @@ from ncpost.loop.store import DB_NAME, SCHEMA_VERSION, NewAlarm, Reading, Store
 
 def test_new_store_is_wal_and_versioned(tmp_path):
     with Store(tmp_path) as store:
-        assert store.version == SCHEMA_VERSION == 5
+        assert store.version == SCHEMA_VERSION == 6
         assert store.db.execute("PRAGMA journal_mode").fetchone()[0] == "wal"
         tables = {r[0] for r in store.db.execute("SELECT name FROM sqlite_master "
                                                  "WHERE type='table'")}
-        assert tables == {"readings", "decisions", "alarms", "meta", "events"}
+        assert tables == {"readings", "decisions", "alarms", "meta", "events", "alarm_inputs"}
     # Opening again migrates nothing and keeps the data.
     with Store(tmp_path) as store:
         assert store.version == SCHEMA_VERSION

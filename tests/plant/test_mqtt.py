@@ -3,6 +3,7 @@ middle, restarted, the service killed with SIGKILL: every decision arrives, in o
 
 from __future__ import annotations
 
+import json
 import signal
 from decimal import Decimal
 from pathlib import Path
@@ -237,3 +238,92 @@ def test_the_retained_summary_has_one_entry_per_feature(tmp_path):
         assert entry["offset_next"] == mine[-1]["offset_next"]
         assert entry["measured"] == mine[-1]["measured"]
         assert [r[:2] for r in entry["recent"]] == [[h["part"], h["measured"]] for h in mine]
+
+
+def test_every_input_of_a_counted_alarm_is_an_alarm_message(tmp_path):
+    """A run of bad records is one alarm that counts them; the alarm topic has a message for
+    each (count 1, 2, 3 with that input's text), in order, the same bytes when read again,
+    and another alarm's in between where it came."""
+    from ncpost.loop.alarms import raise_alarm
+    from ncpost.loop.store import NewAlarm, Store
+    from ncpost.plant.mqtt import Outbox
+
+    inputs = [NewAlarm("bad_record", "a.json: not valid JSON"),
+              NewAlarm("bad_record", "b.json: key 'part': missing key"),
+              NewAlarm("jobs_unwritable", "jobs: full", part=4),
+              NewAlarm("bad_record", "c.json: key 'unit': missing key", part=5)]
+    with Store(tmp_path) as store:
+        for alarm in inputs:
+            with store.transaction():
+                raise_alarm(store, alarm)
+        outbox = Outbox(store, "g1")
+        sent, after = [], None
+        while (message := outbox.next("alarm", after)) is not None:
+            sent.append(message)
+            after = message.row_id
+        again = [outbox.next("alarm", m.row_id - 1) for m in sent]
+    bodies = [json.loads(m.payload) for m in sent]
+    assert [(b["id"], b["kind"], b["count"], b["part"]) for b in bodies] == [
+        (1, "bad_record", 1, None), (1, "bad_record", 2, None), (2, "jobs_unwritable", 1, 4),
+        (1, "bad_record", 3, 5)]
+    assert bodies[0]["message"] == "a.json: not valid JSON"
+    assert bodies[1]["message"].endswith(": b.json: key 'part': missing key")
+    assert bodies[3]["message"].startswith("the latest of 3 since ")
+    assert {m.topic for m in sent} == {"ncpost/g1/alarm"}
+    assert [m.payload for m in again] == [m.payload for m in sent]
+
+
+def test_an_older_states_published_alarms_are_not_sent_again(tmp_path):
+    """A state of schema 5 whose alarms the broker already had (the cursor at alarm 2): after
+    the migration the cursor still points past them, and a new input is the next message."""
+    import sqlite3
+
+    from ncpost.loop.alarms import raise_alarm
+    from ncpost.loop.store import DB_NAME, MIGRATIONS, NewAlarm, Store
+    from ncpost.plant.mqtt import CURSOR_KEY, Outbox
+
+    db = sqlite3.connect(tmp_path / DB_NAME)
+    for step in MIGRATIONS[:5]:
+        db.executescript(step)
+    db.executescript(
+        "INSERT INTO alarms(id, kind, message, stops, raised_at, times) VALUES"
+        " (1, 'bad_record', 'the latest of 2 since t: b.json', 0, 't', 2),"
+        " (2, 'plant_link', 'MQTT down', 0, 't2', 1);"
+        f" INSERT INTO meta VALUES('{CURSOR_KEY}', '{{\"alarm\": 2, \"decision\": 0}}');"
+        " PRAGMA user_version=5;")
+    db.close()
+    with Store(tmp_path) as store:
+        outbox = Outbox(store, "g1")
+        assert outbox.next("alarm") is None
+        with store.transaction():
+            raise_alarm(store, NewAlarm("bad_record", "c.json: not valid JSON"))
+        body = json.loads(outbox.next("alarm").payload)
+    assert (body["id"], body["count"]) == (1, 3)
+    assert body["message"].endswith(": c.json: not valid JSON")
+
+
+@pytest.mark.slow
+def test_bad_records_in_a_row_each_reach_the_alarm_topic(tmp_path):
+    """Through `ncpost serve` and the real Mosquitto: three bad records, one alarm counting
+    them, three messages on ncpost/<machine>/alarm, the last naming the third file."""
+    broker = broker_in(tmp_path / "broker").start()
+    sub = Subscriber(broker.port)
+    assert sub.subscribed.wait(5)
+    profile = plant_profile(tmp_path, broker.url)
+    try:
+        with Serve(profile) as serve:
+            for name in ("a", "b", "c"):
+                path = write_record(tmp_path / "inbox", f"{name}.json", f"{{not json {name}")
+                wait_until(lambda p=path: not p.exists(), what=f"{name}.json taken")
+            wait_until(lambda: len(distinct(sub.on("ncpost/g1/alarm"))) == 3,
+                       timeout=20, what="three alarm messages")
+            assert serve.stop() == 0
+        got = [m.json for m in distinct(sub.on("ncpost/g1/alarm"))]
+        (alarm,) = alarms(tmp_path / "state")
+    finally:
+        sub.close()
+        broker.stop()
+    assert [(m["id"], m["kind"], m["count"]) for m in got] == [
+        (alarm["id"], "bad_record", n) for n in (1, 2, 3)]
+    assert got[0]["message"].startswith("a.json") and "c.json" in got[2]["message"]
+    assert got[2]["message"] == alarm["message"] and alarm["count"] == 3

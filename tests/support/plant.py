@@ -88,10 +88,11 @@ class Subscriber:
 
 
 def distinct(messages: list[Received]) -> list[Received]:
-    """First arrival of each payload id: what a subscriber keeps after deduplicating."""
-    seen: dict[int, Received] = {}
+    """First arrival of each payload id (of an alarm: id and count, each input of a counted
+    alarm's run is a message): what a subscriber keeps after deduplicating."""
+    seen: dict[tuple[int, int], Received] = {}
     for m in messages:
-        key = m.json["id"]
+        key = (m.json["id"], m.json.get("count", 1))
         if key in seen:
             assert seen[key].payload == m.payload, "a duplicate with other bytes"
         else:

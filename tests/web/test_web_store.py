@@ -26,7 +26,7 @@ def test_a_version_1_state_folder_is_migrated_and_keeps_its_alarms(tmp_path):
     db.commit()
     db.close()
     with Store(tmp_path) as store:
-        assert store.version == SCHEMA_VERSION == 5
+        assert store.version == SCHEMA_VERSION == 6
         (old,) = store.alarms()
         assert (old.kind, old.part, old.note, old.acked_at) == (
             "fault", 4, "old note", "2026-12-14T10:05:00.000Z")
