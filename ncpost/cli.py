@@ -655,8 +655,13 @@ def event(
     fields = {"event": kind, "at": datetime.now(UTC).isoformat()}
     fields |= {"part": part} if part is not None else {}
     fields |= {"feature": feature} if feature is not None else {}
-    # the same strict reading the service applies, so a bad event never reaches the inbox
-    checked = parse_event(json.dumps(fields), "ncpost event")
+    # the same strict reading the service applies, so a bad event never reaches the inbox;
+    # its error names the argument or option the value came from
+    try:
+        checked = parse_event(json.dumps(fields))
+    except BadInput as exc:
+        option = {"event": "KIND", "part": "--part", "feature": "--feature"}.get(exc.key or "")
+        raise BadInput(exc.problem, key=option or exc.key) from None
     typer.echo(write_event(inbox, checked))
 
 

@@ -183,3 +183,21 @@ def test_a_state_of_schema_1_gains_the_events_table_and_keeps_its_data(tmp_path)
         assert store.version == SCHEMA_VERSION  # every step since 1
         assert store.reading_status("abc") == "applied"
         assert store.events() == [] and store.latest_event() is None
+
+
+@pytest.mark.parametrize(("args", "expected"), [
+    (["explode"], "key 'KIND': 'explode' is not an event (known: dress, wheel_change, "
+                  "restart, new_batch)"),
+    (["dress", "--part", "0"], "key '--part': 0 is not a part number 1..999999999"),
+    (["dress", "--part", "1000000000"], "key '--part': 1000000000 is not a part number"),
+    (["dress", "--feature", "a b"], "key '--feature': 'a b' is not a feature name"),
+])
+def test_a_bad_event_option_is_exit_2_naming_the_option(tmp_path, args, expected, cli):
+    """`ncpost event`'s own arguments are `<input>`, named as the user typed them (they were
+    'ncpost event: key 'event''); nothing is written."""
+    (tmp_path / "inbox").mkdir()
+    done = cli("event", *args, "--inbox", tmp_path / "inbox")
+    assert done.returncode == 2
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith(f"ncpost: <input>: {expected}"), line
+    assert list((tmp_path / "inbox").iterdir()) == []
