@@ -144,6 +144,9 @@ class OpcuaOutput:
         except BadInput as exc:
             self.log("opcua_failed", detail=exc.one_line())
             return
+        from ncpost.web.server import log_library
+
+        log_library(("asyncua",), self.log, "opcua_warning")
         asyncio.run(self._serve(endpoint, stop))
 
     async def _serve(self, endpoint: str, stop: threading.Event) -> None:

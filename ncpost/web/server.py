@@ -22,15 +22,26 @@ Log = Callable[..., None]  # ncpost.loop.service.EventLog: log(event, **fields)
 
 
 class _ToEventLog(logging.Handler):
-    """uvicorn's own complaints as JSON log lines, like every other event of the service."""
+    """A library's own complaints (uvicorn's, asyncua's) as JSON log lines, like every other
+    event of the service: never a plain line on stderr among them."""
 
-    def __init__(self, log: Log) -> None:
+    def __init__(self, log: Log, event: str = "web_error") -> None:
         super().__init__(logging.WARNING)
         self.log = log
+        self.event = event
 
     def emit(self, record: logging.LogRecord) -> None:
         with contextlib.suppress(Exception):
-            self.log("web_error", detail=record.getMessage())
+            self.log(self.event, detail=record.getMessage())
+
+
+def log_library(names: tuple[str, ...], log: Log, event: str) -> None:
+    """Route these loggers' warnings and errors into the event log, and only there."""
+    handler = _ToEventLog(log, event)
+    for name in names:
+        logger = logging.getLogger(name)
+        logger.handlers = [handler]
+        logger.propagate = False
 
 
 class WebServer:
@@ -65,11 +76,7 @@ class WebServer:
             return None
         self.port = sock.getsockname()[1]
         self.url = url_of(self.host, self.port)
-        handler = _ToEventLog(self.log)
-        for name in ("uvicorn", "uvicorn.error"):
-            logger = logging.getLogger(name)
-            logger.handlers = [handler]
-            logger.propagate = False
+        log_library(("uvicorn", "uvicorn.error"), self.log, "web_error")
         config = uvicorn.Config(self._app, log_config=None, access_log=False, lifespan="off",
                                 http="h11", ws="none", timeout_graceful_shutdown=1,
                                 log_level="warning")

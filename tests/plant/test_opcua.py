@@ -105,6 +105,10 @@ def test_a_client_reads_and_subscribes(tmp_path):
         wait_until(lambda: serve.events("opcua_start"), timeout=30, what="the OPC UA server")
         found = asyncio.run(client_session(url, tmp_path, serve))
         assert serve.stop() == 0
+    # asyncua's own warnings (no signing policy, ...) are JSON lines too, as every other line
+    lines = serve.log_path.read_text().splitlines()
+    assert [line for line in lines if not line.startswith("{")] == []
+    assert any(e["detail"].startswith("No signing policy") for e in serve.events("opcua_warning"))
     assert found["browse"] == ["Action", "Compensation", "Correction", "InTolerance", "LastPart",
                                "Law", "LowerLimit", "Measured", "Nominal", "Offset", "Reason",
                                "UpperLimit"]
