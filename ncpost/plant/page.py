@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import enum
 import json
+import math
 import threading
 from collections.abc import AsyncIterator, Callable
 from pathlib import Path
@@ -69,6 +70,62 @@ def machine_view(name: str, status: str | None, summary: dict[str, Any] | None,
             "features": features}
 
 
+# What the page reads of a machine's retained messages, by type (each may be missing or
+# null): anyone may publish under ncpost/#, and one machine's malformed message must not take
+# the whole page down. A message not of this shape is ignored, as one not of ours is.
+_NUMBER = (int, float)
+_FEATURE_FIELDS: dict[str, tuple[type, ...]] = {
+    "last_part": (int,), "parts": (int,), "in_tolerance": (int,), "offset_next": _NUMBER,
+    "measured": _NUMBER, "action": (str,), "law": (str,), "desired": _NUMBER,
+    "tolerance": _NUMBER}
+_SUMMARY_FIELDS: dict[str, tuple[type, ...]] = {
+    "law": (str,), "page": (str,), "unit": (str,), "desired": _NUMBER, "tolerance": _NUMBER,
+    "holding": (bool,), "open_alarms": (int,)}
+_ALARM_FIELDS: dict[str, tuple[type, ...]] = {
+    "kind": (str,), "part": (int,), "message": (str,), "holding": (bool,), "cleared": (bool,)}
+
+
+def _typed(value: Any, kinds: tuple[type, ...]) -> bool:
+    if value is None:
+        return True
+    if isinstance(value, bool):  # a bool is an int to Python, not to the page
+        return bool in kinds
+    if isinstance(value, float) and not math.isfinite(value):  # NaN: JSON has none
+        return False
+    return isinstance(value, kinds)
+
+
+def _fields_ok(value: Any, fields: dict[str, tuple[type, ...]]) -> bool:
+    return isinstance(value, dict) and all(_typed(value.get(key), kinds)
+                                           for key, kinds in fields.items())
+
+
+def _recent_ok(recent: Any) -> bool:
+    return recent is None or isinstance(recent, list) and all(
+        isinstance(r, list) and len(r) == 3 and r[0] is not None and _typed(r[0], (int,))
+        and r[1] is not None and _typed(r[1], _NUMBER) and isinstance(r[2], bool)
+        for r in recent)
+
+
+def summary_ok(value: Any) -> bool:
+    """A retained summary of the shape `ncpost serve` publishes (its page link http(s))."""
+    if not _fields_ok(value, _SUMMARY_FIELDS):
+        return False
+    page = value.get("page")
+    if page is not None and not page.startswith(("http://", "https://")):
+        return False
+    features = value.get("features")
+    return features is None or isinstance(features, dict) and all(
+        isinstance(name, str) and _fields_ok(f, _FEATURE_FIELDS) and _recent_ok(f.get("recent"))
+        for name, f in features.items())
+
+
+def alarms_ok(value: Any) -> bool:
+    alarms = value.get("alarms") if isinstance(value, dict) else None
+    return isinstance(value, dict) and (alarms is None or isinstance(alarms, list) and all(
+        _fields_ok(a, _ALARM_FIELDS) for a in alarms))
+
+
 class Fleet:
     """The retained messages of every machine, as they come; `version` counts the changes."""
 
@@ -91,14 +148,14 @@ class Fleet:
                 value: Any = payload.decode("utf-8")
             else:
                 value = json.loads(payload) if payload else None
-        except (UnicodeDecodeError, ValueError):
+        except (UnicodeDecodeError, ValueError, RecursionError):  # nested too deep, too
             return False
         with self._lock:
             if kind == "status":
                 self._status[machine] = value
-            elif kind == "summary" and isinstance(value, dict):
+            elif kind == "summary" and summary_ok(value):
                 self._summary[machine] = value
-            elif kind == "alarms" and isinstance(value, dict):
+            elif kind == "alarms" and alarms_ok(value):
                 self._alarms[machine] = list(value.get("alarms") or [])
             else:
                 return False

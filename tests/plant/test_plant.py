@@ -139,3 +139,51 @@ def test_the_plant_page_in_chromium(tmp_path, chromium):
                 if serve.proc is not None and serve.proc.poll() is None:
                     serve.kill()
             broker.stop()
+
+
+WRONG = {  # values of another type than the field's, per the field's type
+    "text": [1, [1], {"a": 1}, True], "number": ["x", [1], True, float("nan"), float("inf")],
+    "whole": [1.5, "x", True, [1]], "flag": ["x", 1, [True]]}
+
+
+def _malformed() -> list[tuple[str, bytes]]:
+    """Summaries and alarm lists of the wrong shape, field by field: what anyone publishing
+    under ncpost/# may send."""
+    top = {"law": "text", "page": "text", "unit": "text", "desired": "number",
+           "tolerance": "number", "holding": "flag", "open_alarms": "whole"}
+    feature = {"last_part": "whole", "parts": "whole", "in_tolerance": "whole",
+               "offset_next": "number", "measured": "number", "action": "text", "law": "text",
+               "desired": "number", "tolerance": "number"}
+    alarm = {"kind": "text", "part": "whole", "message": "text", "holding": "flag",
+             "cleared": "flag"}
+    main = SUMMARY["features"]["main"]
+    found = [("summary", {**SUMMARY, key: v}) for key, t in top.items() for v in WRONG[t]]
+    found += [("summary", {**SUMMARY, "features": {"main": {**main, key: v}}})
+              for key, t in feature.items() for v in WRONG[t]]
+    found += [("summary", {**SUMMARY, "features": f}) for f in ("x", [1], {"main": "x"})]
+    found += [("summary", {**SUMMARY, "features": {"main": {**main, "recent": r}}})
+              for r in ("x", [[1, "a", True]], [[1, 9.4]], [["1", 9.4, True]],
+                        [[1, float("nan"), True]], [[1, 9.4, None]], ["x"])]
+    found += [("summary", {**SUMMARY, "page": "javascript:alert(1)"})]
+    found += [("alarms", {"alarms": [{**OPEN, key: v}]}) for key, t in alarm.items()
+              for v in WRONG[t]]
+    found += [("alarms", {"alarms": "x"}), ("alarms", {"alarms": ["x"]})]
+    encoded = [(kind, json.dumps(value).encode()) for kind, value in found]
+    return [*encoded, ("summary", b"[" * 100_000 + b"]" * 100_000)]
+
+
+@pytest.mark.parametrize(("kind", "payload"), _malformed(),
+                         ids=[p[:60].decode(errors="replace") for _, p in _malformed()])
+def test_a_malformed_retained_message_is_ignored_and_the_page_still_answers(kind, payload):
+    """One machine's malformed summary or alarms (wrong types, NaN, nested 100 000 deep, a
+    javascript: link) is ignored: the fleet keeps what it had, /api/fleet still answers
+    (it was 500 for every machine: AttributeError, RecursionError)."""
+    from starlette.responses import JSONResponse
+
+    fleet = Fleet()
+    assert fleet.take("ncpost/g1/status", b"online")
+    assert fleet.take("ncpost/g1/summary", json.dumps(SUMMARY).encode())
+    before = fleet.snapshot()
+    assert not fleet.take(f"ncpost/g1/{kind}", payload)
+    assert fleet.snapshot() == before
+    JSONResponse(fleet.snapshot())  # serialisable (no NaN), as the endpoint sends it
