@@ -48,7 +48,8 @@ def resolve_config(
     if not chosen["master"].is_file():
         raise BadInput("master program not found", source=chosen["master"])
     if not chosen["jobs"].is_dir():
-        raise BadInput("job folder does not exist (is the machine's share mounted?)",
+        raise BadInput("job folder is not a folder" if chosen["jobs"].exists() else
+                       "job folder does not exist (is the machine's share mounted?)",
                        source=chosen["jobs"])
     log = log_file or profile_relative(profile, svc.log_file)
     absolute = {k: v.resolve() for k, v in chosen.items()}

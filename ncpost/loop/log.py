@@ -6,9 +6,19 @@ import json
 import sys
 import threading
 from pathlib import Path
-from typing import IO, Any
+from typing import IO, Any, BinaryIO
 
+from ncpost.errors import BadInput
 from ncpost.loop.store import now
+
+
+def _open_log(path: Path) -> BinaryIO:
+    """A log file that cannot be opened at start (no such folder, a folder by that name) is
+    bad input, named: the operator gave the path."""
+    try:
+        return open(path, "ab", buffering=0)  # noqa: SIM115
+    except OSError as exc:
+        raise BadInput(f"cannot open the log file: {exc.strerror or exc}", source=path) from None
 
 
 class EventLog:
@@ -21,7 +31,7 @@ class EventLog:
     def __init__(self, log_file: Path | None = None, stream: IO[str] | None = None) -> None:
         self.stream = stream if stream is not None else sys.stderr
         # Unbuffered: a line the disk refused is not kept back to come out half, later.
-        self.file = open(log_file, "ab", buffering=0) if log_file else None  # noqa: SIM115
+        self.file = _open_log(log_file) if log_file else None
         self.log_file = log_file
         self._file_failed = False  # the last write to the file failed or came out short
         self._lock = threading.Lock()

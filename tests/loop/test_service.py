@@ -346,3 +346,23 @@ def test_a_slow_writer_is_read_when_it_closes_the_file(tmp_path):
         wait_until(lambda: serve.events("drop"), what="the drop")
         assert serve.events("record_bad") == []
     assert alarm_files(tmp_path / "state") == []
+
+
+@pytest.mark.parametrize(("option", "where", "expected"), [
+    ("--log-file", "no-such-folder/ncpost.log", "cannot open the log file: No such file or "
+                                                "directory"),
+    ("--log-file", "logs", "cannot open the log file: Is a directory"),
+    ("--jobs", "a-file", "job folder is not a folder"),
+])
+def test_a_bad_path_at_start_is_exit_2_naming_it(tmp_path, option, where, expected, cli):
+    """The log file is opened, and the job folder checked, before anything starts: a path that
+    cannot be one is exit 2 with one line naming it (a log file's was exit 1,
+    FileNotFoundError), and nothing is made."""
+    profile = write_profile(tmp_path)
+    (tmp_path / "logs").mkdir()
+    (tmp_path / "a-file").write_text("")
+    before = sorted(tmp_path.rglob("*"))
+    done = cli("serve", "--profile", profile, option, tmp_path / where, timeout=30)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [f"ncpost: {tmp_path / where}: {expected}"]
+    assert sorted(tmp_path.rglob("*")) == before
