@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 import json
 import re
 import signal
@@ -338,6 +339,7 @@ def gauge_listen(
 ) -> None:
     """Read gauge records from a serial port into inbox record files, until SIGTERM/SIGINT."""
     from ncpost.gauge.listener import Listener
+    from ncpost.loop.config import folder_or_absent
     from ncpost.profile import load_profile, profile_relative
 
     prof = load_profile(profile)
@@ -359,6 +361,9 @@ def gauge_listen(
     if inbox is None:
         raise BadInput("no inbox: give --inbox or set service.inbox in the profile",
                        key="--inbox")
+    folder_or_absent(inbox, "inbox")
+    if state is not None:
+        folder_or_absent(state, "state")
     listener = Listener(prof, port, inbox, state_dir=state, log=_json_log)
     listener.run(_stop_on_signals())
 
@@ -890,13 +895,31 @@ def run(argv: list[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 130
+    except OSError as exc:
+        if exc.errno not in PATH_ERRNOS or not (exc.filename2 or exc.filename):
+            return _failed(exc)
+        # a path the user gave that cannot be one (a folder for a file, a file in a folder's
+        # place, no such folder): bad input, named; a rename names its destination second
+        where = exc.filename2 or exc.filename
+        print(f"ncpost: {BadInput(exc.strerror or str(exc), source=where).one_line()}",
+              file=sys.stderr)
+        return 2
     except Exception as exc:  # the last line of defence: one line, never a traceback wall
         if hasattr(exc, "show") and hasattr(exc, "exit_code"):  # click's usage errors
             exc.show()
             return exc.exit_code
-        print(printable(f"ncpost: error: {type(exc).__name__}: {exc}"), file=sys.stderr)
-        return 1
+        return _failed(exc)
     return code if isinstance(code, int) else 0  # what ctx.exit(n) / typer.Exit(n) asked for
+
+
+# errors of a path itself, which the user can fix (not a full disk, not an I/O error)
+PATH_ERRNOS = frozenset({errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.EEXIST, errno.EACCES,
+                         errno.EPERM, errno.EROFS, errno.ENAMETOOLONG, errno.ELOOP})
+
+
+def _failed(exc: Exception) -> int:
+    print(printable(f"ncpost: error: {type(exc).__name__}: {exc}"), file=sys.stderr)
+    return 1
 
 
 def main() -> None:

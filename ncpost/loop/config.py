@@ -22,6 +22,13 @@ class ServiceConfig:
     log_file: Path | None = None
 
 
+def folder_or_absent(path: Path, name: str) -> None:
+    """A folder made if missing, but never in place of a file: checked before anything is
+    made beside it."""
+    if path.exists() and not path.is_dir():
+        raise BadInput(f"the {name} folder is not a folder", source=path)
+
+
 def resolve_config(
     profile: Profile,
     *,
@@ -51,6 +58,8 @@ def resolve_config(
         raise BadInput("job folder is not a folder" if chosen["jobs"].exists() else
                        "job folder does not exist (is the machine's share mounted?)",
                        source=chosen["jobs"])
+    for name in ("inbox", "state"):
+        folder_or_absent(chosen[name], name)
     log = log_file or profile_relative(profile, svc.log_file)
     absolute = {k: v.resolve() for k, v in chosen.items()}
     return ServiceConfig(profile, absolute["inbox"], absolute["jobs"], absolute["state"],

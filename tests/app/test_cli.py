@@ -353,3 +353,49 @@ def test_a_demo_that_stops_halfway_leaves_no_folder_and_no_service(how: str,
         assert demo.returncode == 1 and "ncpost serve stopped (exit -9)" in err
     assert not folder.exists() and not (tmp_path / "chart.png").exists()
     assert processes_naming(folder) == []  # no `ncpost serve` of that demo still running
+
+
+def _a_state(root: Path) -> Path:
+    from ncpost.loop.store import Store
+
+    Store(root / "state").close()
+    return root / "state"
+
+
+# (arguments, the path the line names, its problem); FILE is a file, DIR a folder, in tmp_path
+PATH_CASES = [
+    (["serve", "--inbox", "FILE", "--jobs", "DIR", "--state", "DIR/st"], "FILE",
+     "the inbox folder is not a folder"),
+    (["serve", "--inbox", "DIR/in", "--jobs", "DIR", "--state", "FILE"], "FILE",
+     "the state folder is not a folder"),
+    (["gauge", "listen", "--port", "loop://", "--inbox", "FILE"], "FILE",
+     "the inbox folder is not a folder"),
+    (["gauge", "listen", "--port", "loop://", "--inbox", "DIR", "--state", "FILE"], "FILE",
+     "the state folder is not a folder"),
+    (["export", "--state", "STATE", "-o", "DIR"], "DIR", "Is a directory"),
+    (["replay", str(Path(__file__).parents[2] / "ncpost/data/paper_step.csv"), "-o", "DIR"],
+     "DIR", "Is a directory"),
+    (["report", "--state", "STATE", "-o", "DIR/x/r.png"], None, None),
+]
+
+
+@pytest.mark.parametrize(("args", "named", "problem"), PATH_CASES,
+                         ids=[" ".join(a[:2]) + f" {a[-2]} {a[-1]}" for a, _, _ in PATH_CASES])
+def test_a_path_that_cannot_be_one_is_exit_2_naming_it(tmp_path: Path, args, named, problem,
+                                                       cli) -> None:
+    """A folder where a file is written, a file where a folder is: bad input (exit 2, one line
+    naming the path the user gave), not 'error: IsADirectoryError' (exit 1); no temp file."""
+    (tmp_path / "FILE").write_text("")
+    (tmp_path / "DIR").mkdir()
+    state = _a_state(tmp_path)
+    argv = [str(state) if a == "STATE" else str(tmp_path / a) if a.split("/")[0] in (
+        "FILE", "DIR") else a for a in args]
+    if args[0] == "serve":
+        argv += ["--profile", "paper_insert_grinder"]
+    before = sorted(p.name for p in tmp_path.rglob("*"))
+    done = cli(*argv, timeout=30)
+    assert done.returncode == 2, done.stderr
+    (line,) = done.stderr.strip().splitlines()
+    if named is not None:
+        assert line == f"ncpost: {tmp_path / named}: {problem}", line
+    assert sorted(p.name for p in tmp_path.rglob("*")) == before
