@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import errno
 import json
+import math
 import re
 import signal
 import sys
@@ -296,15 +297,17 @@ def gauge_emulate(
 ) -> None:
     """Emulate the ND 28x counter; prints the device to connect to as its first line."""
     from ncpost.gauge.emulator import Emulator, parse_fault, series_readings
+    from ncpost.gauge.serialport import check_port
     from ncpost.profile import load_profile
     from ncpost.sim.series import load_series
 
     prof = load_profile(profile)
     values = series_readings(load_series(series))
-    if interval < 0:
-        raise BadInput("--interval must be >= 0", key="--interval")
-    if outage < 0:
-        raise BadInput("--outage must be >= 0", key="--outage")
+    for key, seconds in (("--interval", interval), ("--outage", outage)):
+        if not (math.isfinite(seconds) and seconds >= 0):  # nan would pass a plain `< 0`
+            raise BadInput(f"{key} must be a number of seconds >= 0 (got {seconds!r})", key=key)
+    if port is not None:
+        check_port(port)  # as the listener's: a bad URL is bad input, not a ValueError
     if every_stx and not on_request:
         raise BadInput("--every-stx answers STX: give --on-request too", key="--every-stx")
     faults: dict[int, list] = {}

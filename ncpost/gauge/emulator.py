@@ -34,6 +34,8 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
+import serial
+
 from ncpost.errors import BadInput
 from ncpost.gauge.protocols import find_protocol
 from ncpost.gauge.records import VALUE_WIDTH, format_line
@@ -284,7 +286,10 @@ class _Port:
     def __init__(self, path: str, gauge: Gauge) -> None:
         self.path = path
         self._gauge = gauge
-        self._serial = open_serial(path, gauge)
+        try:
+            self._serial = open_serial(path, gauge)
+        except (serial.SerialException, OSError) as exc:  # the port the user named
+            raise BadInput(f"cannot open {path}: {exc}", key="--port") from None
 
     def wait_reader(self, stop: threading.Event) -> bool:
         return not stop.is_set()

@@ -166,3 +166,24 @@ def test_emulate_a_series_with_a_gauge_error_column(tmp_path: Path) -> None:
         if emulate.poll() is None:
             emulate.kill()
             emulate.wait()
+
+
+@pytest.mark.parametrize(("args", "expected"), [
+    (["--interval", "nan"], "key '--interval': --interval must be a number of seconds >= 0 "
+                            "(got nan)"),
+    (["--interval", "inf"], "key '--interval': --interval must be a number of seconds >= 0"),
+    (["--outage", "nan"], "key '--outage': --outage must be a number of seconds >= 0 (got nan)"),
+    (["--port", "bogus://x"], "key '--port': 'bogus://x': invalid URL, protocol 'bogus' not"),
+    (["--port", "socket://host:notaport"], "key '--port': cannot open socket://host:notaport"),
+    (["--port", "/dev/no-such-gauge"], "key '--port': cannot open /dev/no-such-gauge"),
+])
+def test_a_bad_emulator_option_is_exit_2_naming_it(tmp_path, args, expected, cli):
+    """As the listener's: a nan interval (it passed `< 0` and waited), a port URL pyserial does
+    not know or cannot open (exit 1, 'error: ValueError' / 'SerialException')."""
+    series = tmp_path / "s.csv"
+    series.write_text("part,dimension\n1,9.435\n")
+    done = cli("gauge", "emulate", "--series", series, *args, timeout=20)
+    assert done.returncode == 2, done.stderr
+    (line,) = done.stderr.strip().splitlines()
+    assert line.startswith(f"ncpost: <input>: {expected}"), line
+    assert done.stdout == ""
