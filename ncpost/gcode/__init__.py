@@ -41,7 +41,7 @@ __all__ = [
 ]
 
 _WIDE = Context(prec=60)
-_LAW_NAME = re.compile(r"[A-Za-z0-9_.+-]+")
+_LAW_NAME = re.compile(r"[A-Za-z0-9_.+-]+", re.ASCII)
 ENCODING = "utf-8"
 ERRORS = "surrogateescape"  # any byte survives a read/write round trip unchanged
 
@@ -207,7 +207,8 @@ def program_filename(profile: Profile) -> str:
 
 
 # --- measure_shift -----------------------------------------------------------------------------
-_HEADER_TEXT = re.compile(r"NCPOST PART=\d+ COM=[-+.\d]+ OFFSET=[-+.\d]+ LAW=[A-Za-z0-9_.+-]+")
+_HEADER_TEXT = re.compile(
+    r"NCPOST PART=\d+ COM=[-+.\d]+ OFFSET=[-+.\d]+ LAW=[A-Za-z0-9_.+-]+", re.ASCII)
 
 
 def _lines(text: str) -> list[str]:
@@ -289,7 +290,7 @@ def _site_shifts(got: str, content: str, edits: list, rewriter: Rewriter, lineno
         pattern.append(r"([-+]?(?:\d+(?:\.\d*)?|\.\d+))")
         last = ref.end
     pattern.append(re.escape(content[last:]))
-    match = re.fullmatch("".join(pattern), got)
+    match = re.fullmatch("".join(pattern), got, re.ASCII)
     if match is None:
         raise BadInput("differs from the master in more than its X values",
                        source="<program>", line=lineno)

@@ -64,8 +64,9 @@ REFUSE = "refuse"  # value: why
 
 # What nc.startup_modes may state (G80 too: it changes none of them).
 STARTUP_KINDS = frozenset({DISTANCE, ARC, DIAMETER, PLANE, UNITS, CANNED_OFF})
-_STARTUP_WORD = re.compile(r"G\d+(?:\.\d+)?|[A-Z_]{2}[A-Z0-9_]*", re.I)  # G-codes, mode names
-_BLEND_TOLERANCE = re.compile(r"[PQ][-+]?(?:\d+(?:\.\d*)?|\.\d+)", re.I)  # G64 P0.01
+# G-codes, mode names
+_STARTUP_WORD = re.compile(r"G\d+(?:\.\d+)?|[A-Z_]{2}[A-Z0-9_]*", re.I | re.ASCII)
+_BLEND_TOLERANCE = re.compile(r"[PQ][-+]?(?:\d+(?:\.\d*)?|\.\d+)", re.I | re.ASCII)  # G64 P0.01
 
 
 class Effect(NamedTuple):

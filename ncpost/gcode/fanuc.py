@@ -84,7 +84,7 @@ _PLAIN_LETTERS = "A-FHIJKLPQRSTUVWYZ"
 _COMMENT = rf"\({comment_text('()')}*\)"
 
 
-_PROGRAM_NUMBER = re.compile(r"[ \t]*(%[ \t]*[O:]|:)(?=\d)")
+_PROGRAM_NUMBER = re.compile(r"[ \t]*(%[ \t]*[O:]|:)(?=\d)", re.ASCII)
 
 
 def _system_variable(number: int) -> bool:
@@ -96,16 +96,17 @@ class Fanuc(base.Dialect):
     name = "fanuc"
     start_patterns: ClassVar[tuple[re.Pattern[str], ...]] = (
         # `%`, or `%O1200(NAME)` on one line; `:` is ISO code's program number address
-        re.compile(r"[ \t]*%[ \t]*(?:[O:]\d{1,8}[ \t]*(?:\([^()]*\))?[ \t]*;?[ \t]*)?"),
-        re.compile(r"[ \t]*[O:]\d{1,8}[ \t]*(?:\([^()]*\))?[ \t]*;?[ \t]*"),
+        re.compile(r"[ \t]*%[ \t]*(?:[O:]\d{1,8}[ \t]*(?:\([^()]*\))?[ \t]*;?[ \t]*)?", re.ASCII),
+        re.compile(r"[ \t]*[O:]\d{1,8}[ \t]*(?:\([^()]*\))?[ \t]*;?[ \t]*", re.ASCII),
     )
     shift_sets_distance = True
     shift_diameter_safe = False
     point_required = True
 
-    shift_line = re.compile(r"G90 G52 X([-+]?\d*\.\d*)")
+    shift_line = re.compile(r"G90 G52 X([-+]?\d*\.\d*)", re.ASCII)
     signature = re.compile(
-        r"^[ \t]*(?:%[ \t]*$|%?[O:]\d+)|#\d+[ \t]*=|\b(?:G65|M98)[ \t]*P|\bGOTO[ \t]*\d")
+        r"^[ \t]*(?:%[ \t]*$|%?[O:]\d+)|#\d+[ \t]*=|\b(?:G65|M98)[ \t]*P|\bGOTO[ \t]*\d",
+        re.ASCII)
 
     def __init__(self, profile: Profile) -> None:
         super().__init__(profile)

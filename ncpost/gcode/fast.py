@@ -55,9 +55,9 @@ class Skeletons:
         upper = skeleton.upper() if self.ignore_case else skeleton
         if upper.count("X") > 1 or (no_g and "G" in upper) or (no_ac and "X=A" in upper):
             return False
-        if no_i and re.search(r"I[-+.\d]", upper):
+        if no_i and re.search(r"I[-+.\d]", upper, re.ASCII):
             return False
-        value = re.search(r"X(?:=[AI]C\()?([-+.\d]*)", upper)
+        value = re.search(r"X(?:=[AI]C\()?([-+.\d]*)", upper, re.ASCII)
         return value is None or len(value.group(1)) < WINDOW - 1
 
     def not_plain(self, text: str, lines: list[str], offsets: np.ndarray,

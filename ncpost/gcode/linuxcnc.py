@@ -75,15 +75,16 @@ class LinuxCnc(base.Dialect):
     name = "linuxcnc"
     ignore_case = True
     other_comment_formats = (";{}",)
-    start_patterns: ClassVar[tuple[re.Pattern[str], ...]] = (re.compile(r"[ \t]*%[ \t]*"),)
+    start_patterns: ClassVar[tuple[re.Pattern[str], ...]] = (
+        re.compile(r"[ \t]*%[ \t]*", re.ASCII),)
     shift_sets_distance = False
     shift_diameter_safe = True
 
-    shift_line = re.compile(r"G52 X([-+]?(?:\d+(?:\.\d*)?|\.\d+))")
+    shift_line = re.compile(r"G52 X([-+]?(?:\d+(?:\.\d*)?|\.\d+))", re.ASCII)
     signature = re.compile(
         r"^[ \t]*%[ \t]*$|\bo<[^<>]*>|#<[^<>]*>|\bG9[01]\.1\b|"
         r"\bo\d+[ \t]+(?:sub|endsub|call|if|else|endif|while|endwhile|do|repeat|return)\b",
-        re.I,
+        re.I | re.ASCII,
     )
 
     def __init__(self, profile: Profile) -> None:

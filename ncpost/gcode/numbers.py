@@ -21,7 +21,7 @@ MAX_DIGITS = 40
 # decimals than this; values with more take the exact general path.
 TABLE_PLACES = 10
 
-_NUMBER = re.compile(r"([-+]?)(\d*)(?:(\.)(\d*))?")
+_NUMBER = re.compile(r"([-+]?)(\d*)(?:(\.)(\d*))?", re.ASCII)
 
 
 def places_needed(value: Decimal) -> int:

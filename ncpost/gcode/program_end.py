@@ -29,11 +29,11 @@ _END_NAMES = {"fanuc": "M02/M30 (M99 for a subprogram)",
               "sinumerik": "M2/M30 (M17 or RET for a subprogram)",
               "linuxcnc": "M2/M30, or a closing %"}
 # An M word: not the tail of a name (DIAM90, _M30), which a letter or '_' would show.
-_M_WORD = re.compile(r"(?<![A-Z_$])M0*(\d+)(?![\d.])")
-_RET = re.compile(r"(?<![A-Z_0-9])RET(?![A-Z_0-9])")
-_PAREN = re.compile(r"\([^()]*\)")
-_STRING = re.compile(r'"[^"]*"')
-_NAME = re.compile(r"<[^<>]*>")  # LinuxCNC o-word and parameter names
+_M_WORD = re.compile(r"(?<![A-Z_$])M0*(\d+)(?![\d.])", re.ASCII)
+_RET = re.compile(r"(?<![A-Z_0-9])RET(?![A-Z_0-9])", re.ASCII)
+_PAREN = re.compile(r"\([^()]*\)", re.ASCII)
+_STRING = re.compile(r'"[^"]*"', re.ASCII)
+_NAME = re.compile(r"<[^<>]*>", re.ASCII)  # LinuxCNC o-word and parameter names
 
 
 def _code(dialect: str, text: str) -> str | None:

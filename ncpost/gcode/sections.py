@@ -17,15 +17,16 @@ from decimal import Decimal
 
 from ncpost.errors import BadInput
 
-MENTION = re.compile(r"NCPOST[ \t]+(?:FEATURE=|END\b)")  # a line that must be a marker
-_INNER = re.compile(r"NCPOST (?:FEATURE=(?P<name>[A-Za-z0-9_-]{1,32})|END)")
-FEATURE_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}")
+MENTION = re.compile(r"NCPOST[ \t]+(?:FEATURE=|END\b)", re.ASCII)  # a line that must be a marker
+_INNER = re.compile(r"NCPOST (?:FEATURE=(?P<name>[A-Za-z0-9_-]{1,32})|END)", re.ASCII)
+FEATURE_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}", re.ASCII)
 
 
 def _comment_line(form: str) -> re.Pattern[str]:
     """A line that is only a comment of this form (`({})`, `; {}`), its text as group 1."""
     before, _, after = (part.strip() for part in form.partition("{}"))
-    return re.compile(rf"[ \t]*{re.escape(before)}[ \t]*(.*?)[ \t]*{re.escape(after)}[ \t]*")
+    return re.compile(rf"[ \t]*{re.escape(before)}[ \t]*(.*?)[ \t]*{re.escape(after)}[ \t]*",
+                      re.ASCII)
 
 
 class Sections:

@@ -20,7 +20,7 @@ from ncpost.gcode.wordaddr import X_ANY, comment_text, plain_structure
 if TYPE_CHECKING:
     from ncpost.profile import Profile
 
-_WS = re.compile(r"[ \t]*")
+_WS = re.compile(r"[ \t]*", re.ASCII)
 
 G_CODES: base.CodeTable = {
     **base.CORE_G_CODES,
@@ -127,7 +127,7 @@ _TOKEN = re.compile(
     |(?P<bare>[A-Za-z])
     |(?P<number>\d+(?:\.\d*)?|\.\d+)
     |(?P<op>==|<>|<=|>=|<<|[=+\-*/<>()\[\],:])""",
-    re.X,
+    re.X | re.ASCII,
 )
 
 
@@ -136,7 +136,7 @@ def scan(text: str, lineno: int, source: str) -> list[Tok]:
     tokens: list[Tok] = []
     pos = _WS.match(text).end()
     if text.startswith("/", pos):
-        pos += 2 if pos + 1 < len(text) and text[pos + 1].isdigit() else 1
+        pos += 2 if pos + 1 < len(text) and text[pos + 1] in "0123456789" else 1
     size = len(text)
     match_at = _TOKEN.match
     while pos < size:
@@ -145,7 +145,7 @@ def scan(text: str, lineno: int, source: str) -> list[Tok]:
             if text[pos] == '"':
                 raise BadInput("string '\"' is not closed on its line", source=source,
                                line=lineno)
-            raise BadInput(f"unexpected character {text[pos]!r}", source=source, line=lineno)
+            raise BadInput(f"unexpected character '{text[pos]}'", source=source, line=lineno)
         kind = match.lastgroup
         end = match.end()
         if kind in ("word", "value"):
@@ -164,16 +164,16 @@ class Sinumerik(base.Dialect):
     ignore_case = True
     comment_format = "; {}"
     start_patterns: ClassVar[tuple[re.Pattern[str], ...]] = (
-        re.compile(r"%_N_\w+_(?:MPF|SPF)[ \t]*", re.I),
-        re.compile(r";\$PATH=.*"),
+        re.compile(r"%_N_\w+_(?:MPF|SPF)[ \t]*", re.I | re.ASCII),
+        re.compile(r";\$PATH=.*", re.ASCII),
     )
 
-    shift_line = re.compile(r"TRANS X([-+]?(?:\d+(?:\.\d*)?|\.\d+))")
+    shift_line = re.compile(r"TRANS X([-+]?(?:\d+(?:\.\d*)?|\.\d+))", re.ASCII)
     signature = re.compile(
         r"%_N_\w+_(?:MPF|SPF)|;\$PATH=|\b[A-Z]=(?:AC|IC|DAC|DIC|RAC|RIC)\(|\bR\d+[ \t]*=|"
         r"\b(?:DIAMON|DIAMOF|DIAM90|SUPA|G153|TRANS|ATRANS|GOTOF|GOTOB|MSG|CYCLE\d+)\b|"
         r"\bDEF[ \t]+(?:REAL|INT|BOOL|STRING|AXIS|CHAR|FRAME)\b",
-        re.I,
+        re.I | re.ASCII,
     )
 
     def __init__(self, profile: Profile) -> None:

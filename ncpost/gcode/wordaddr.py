@@ -8,6 +8,7 @@ so the rewriter can replace exactly the characters of one value.
 from __future__ import annotations
 
 import re
+import string
 from decimal import Decimal
 from typing import NamedTuple
 
@@ -16,7 +17,7 @@ from ncpost.gcode import base
 from ncpost.gcode.base import HARMLESS, XRef
 from ncpost.gcode.numbers import code_number
 
-NUMBER = re.compile(r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)")
+NUMBER = re.compile(r"[-+]?(?:\d+(?:\.\d*)?|\.\d+)", re.ASCII)
 
 # ISO 6983 codes that FANUC and LinuxCNC read alike: their tables start from these.
 ISO_M_CODES: base.CodeTable = {
@@ -35,13 +36,15 @@ ISO_G_CODES: base.CodeTable = {
     "98": HARMLESS, "99": HARMLESS,  # canned cycle return level
     **dict.fromkeys(("81", "82", "83", "84", "85", "86", "87", "88", "89"), (base.CANNED, None)),
 }
-_WS = re.compile(r"[ \t]*")
-_ALPHA = re.compile(r"[A-Za-z]+")
-_NAMED = re.compile(r"<[^<>]*>")
-_DIGITS = re.compile(r"\d+")
+_WS = re.compile(r"[ \t]*", re.ASCII)
+_LETTERS = frozenset(string.ascii_letters)
+_DIGIT_CHARS = frozenset(string.digits)
+_ALPHA = re.compile(r"[A-Za-z]+", re.ASCII)
+_NAMED = re.compile(r"<[^<>]*>", re.ASCII)
+_DIGITS = re.compile(r"\d+", re.ASCII)
 # letter, spaces, number, then (group 4) a digit or point after spaces: a malformed number
 _SIMPLE_WORD = re.compile(
-    r"([A-Za-z])(?![A-Za-z])([ \t]*)([-+]?(?:\d+(?:\.\d*)?|\.\d+))[ \t]*([\d.])?"
+    r"([A-Za-z])(?![A-Za-z])([ \t]*)([-+]?(?:\d+(?:\.\d*)?|\.\d+))[ \t]*([\d.])?", re.ASCII
 )
 
 
@@ -74,7 +77,7 @@ class Scanner:
         pos = _WS.match(text).end()
         if text.startswith("/", pos):
             end = pos + 1
-            if end < len(text) and text[end].isdigit():
+            if end < len(text) and text[end] in _DIGIT_CHARS:
                 end += 1
             tokens.append(Token("delete", text[pos:end], pos, end))
             pos = end
@@ -91,7 +94,7 @@ class Scanner:
                     raise _bad(source, lineno, "text after ';' (end of block)")
                 tokens.append(Token("comment", text[pos:], pos, size))
                 pos = size
-            elif char.isalpha():
+            elif char in _LETTERS:  # ISO 6983 is ASCII: an 'é' or a '１' is no address
                 pos = self._alpha(text, pos, lineno, source, tokens)
             elif char == "#":
                 end = self._param(text, pos, lineno, source)
@@ -101,7 +104,7 @@ class Scanner:
                 end = self._bracket(text, pos, lineno, source)
                 tokens.append(Token("expr", text[pos:end], pos, end))
                 pos = end
-            elif char.isdigit() or char == ".":
+            elif char in _DIGIT_CHARS or char == ".":
                 match = NUMBER.match(text, pos)
                 if match is None:
                     raise _bad(source, lineno, f"unexpected {char!r}")
@@ -111,7 +114,7 @@ class Scanner:
                 tokens.append(Token("op", char, pos, pos + 1))
                 pos += 1
             else:
-                raise _bad(source, lineno, f"unexpected character {char!r}")
+                raise _bad(source, lineno, f"unexpected character '{char}'")  # escaped on output
         return tokens
 
     def _comment(self, text: str, pos: int, lineno: int, source: str, tokens: list[Token]) -> int:
@@ -156,7 +159,7 @@ class Scanner:
         if match is not None:
             end = match.end()
             after = _WS.match(text, end).end()
-            if after < len(text) and (text[after].isdigit() or text[after] == "."):
+            if after < len(text) and (text[after] in _DIGIT_CHARS or text[after] == "."):
                 what = "a malformed number" if after == end else "spaces inside a number"
                 raise _bad(source, lineno, f"{letter}{text[pos:after + 1]}...: {what}")
             return end, "num"
@@ -244,7 +247,7 @@ def plain_structure(
     values are checked apart), comments without X or G; a CR may end it."""
     words = [f"[{letters}]{NUMBER.pattern}", r"N\d+", f"X{x_number}", r"G\d+", *comments]
     line = rf"(?:[ \t]*/\d?)?(?:[ \t]*(?:{'|'.join(words)}))*+[ \t]*\r?"
-    return re.compile(line, re.I if ignore_case else 0)
+    return re.compile(line, (re.I if ignore_case else 0) | re.ASCII)
 
 
 def comment_text(excluded: str) -> str:
