@@ -46,7 +46,7 @@ def test_a_version_4_state_keeps_its_events_and_history(name: str, tmp_path: Pat
     before = json.loads((OLD / name / "events_v4.json").read_text())
     history = json.loads((OLD / name / "history_v4.json").read_text())
     with Store(copy(name, tmp_path)) as store:
-        assert store.version == SCHEMA_VERSION == 5
+        assert store.version == SCHEMA_VERSION == 6
         assert store.events() == [{**e, "feature": e["feature"] or MAIN} for e in before]
         assert store.history() == history
         for event in before:  # the law state after each event is found for its feature
