@@ -44,7 +44,7 @@ from ncpost.loop.master import MasterRefused, MasterUnsettled, MasterWatch
 from ncpost.loop.records import BadFile, Record
 from ncpost.loop.sinks import AlarmFileSink, LogSink, Publisher, Sink
 from ncpost.loop.startup import note_config, remove_temporaries, unexplained_program
-from ncpost.loop.statecheck import fresh_state, record_mismatch
+from ncpost.loop.statecheck import adopt_refusal, fresh_state, record_mismatch
 from ncpost.loop.store import NewEvent, Reading, ReadingStatus, Store
 from ncpost.outputs.sinks import job_dropper
 
@@ -391,8 +391,12 @@ class Service:
             return
         program, alarm = found
 
+        limits = {f.name: self.profile.for_feature(f.name).law.com_limit
+                  for f in self.profile.features}
+
         def body() -> list[Event]:
-            record_mismatch(self.store, program, make_law(self.profile).state())
+            record_mismatch(self.store, program, make_law(self.profile).state(),
+                            adopt_refusal(program, limits))
             return list(raise_alarm(self.store, alarm))
 
         self.transaction(body)

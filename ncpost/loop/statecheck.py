@@ -143,11 +143,28 @@ def _text(com: float) -> str:
     return format(Decimal(repr(com)), "f")
 
 
-def record_mismatch(store: Store, program: JobProgram, fresh_law: dict[str, Any]) -> None:
-    """Inside a transaction: what adopt or reset will need, kept until one of them runs."""
+def adopt_refusal(program: JobProgram, com_limits: dict[str, float]) -> str | None:
+    """Why the header's COM cannot be taken as the compensation in force: beyond its feature's
+    law.com_limit (a hand-edited or foreign header), which no program of ncpost ever carries;
+    the service would drop programs with that shift. None: it can."""
+    first = next(iter(com_limits))
+    coms = [(name, Decimal(com)) for name, _, com in program.coms] or [(first, program.com)]
+    for name, com in coms:
+        limit = com_limits.get(name)
+        if limit is not None and abs(com) > Decimal(repr(limit)):
+            where = "" if not program.coms else f" of feature {name}"
+            return (f"the header's COM={format(com, 'f')}{where} is beyond this profile's "
+                    f"law.com_limit {limit}")
+    return None
+
+
+def record_mismatch(store: Store, program: JobProgram, fresh_law: dict[str, Any],
+                    refusal: str | None = None) -> None:
+    """Inside a transaction: what adopt or reset will need, kept until one of them runs;
+    `refusal`: why adopt may not take this program's COM (adopt_refusal)."""
     adopted_law = {**fresh_law, "current": float(program.com)}
     store.set_meta("mismatch", {**_plain(program), "adopt_law": adopted_law,
-                                "reset_law": fresh_law})
+                                "reset_law": fresh_law, "adopt_refused": refusal})
 
 
 def _plain(program: JobProgram) -> dict[str, Any]:
@@ -165,6 +182,10 @@ def settle(store: Store, action: Literal["adopt", "reset"], note: str | None = N
             raise BadInput("no state mismatch to settle here: `ncpost serve` raises one when "
                            "the job folder's program does not match the state", source=store.path)
         adopt = action == "adopt"
+        if adopt and found.get("adopt_refused"):
+            raise BadInput(f"cannot adopt: {found['adopt_refused']}; `ncpost state reset` "
+                           "starts from 0 (the service drops the master without shift)",
+                           source=store.path)
         base = Baseline(
             after_decision=store.latest_decision_id(),
             com=float(Decimal(found["com"])) if adopt else 0.0,

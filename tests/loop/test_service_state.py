@@ -116,3 +116,35 @@ def test_a_state_command_without_a_mismatch_says_so(tmp_path: Path, cli) -> None
     Store(tmp_path / "state").close()  # the state a service made, no mismatch in it
     done = cli("state", "adopt", "--state", tmp_path / "state")
     assert done.returncode == 2 and "no state mismatch" in done.stderr
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("com", ["0.9", "-0.0501"])
+def test_a_header_com_beyond_the_limit_is_not_adopted(tmp_path: Path, cli, com: str) -> None:
+    """A job program whose (hand-edited) header says COM=0.9, beyond law.com_limit 0.05: adopt
+    is exit 2 and the alarm keeps holding (it was adopted, and the next program dropped with
+    OFFSET=0.45 mm, 18 times the limit, no com_limit alarm); reset still settles it."""
+    root = tmp_path / "shop"
+    profile = write_profile(root, service={"hold_on": []})
+    job, state = root / "jobs" / "O1234.nc", root / "state"
+    with Serve(profile) as serve:
+        grind(root, serve, range(1, 2), "9.4395")
+        stop_clean(serve, root)
+    text = job.read_text()
+    part, old_com, old_offset, _ = program_header(job)
+    job.write_text(text.replace(f"COM={old_com} OFFSET={old_offset}",
+                                f"COM={com} OFFSET={Decimal(com) / 2}"))
+    with Serve(profile) as serve:
+        (alarm,) = wait_until(lambda: serve.events("alarm"), what="the alarm")
+        assert alarm["kind"] == "state_mismatch"
+        done = cli("state", "adopt", "--state", state)
+        assert done.returncode == 2
+        assert done.stderr.strip().splitlines() == [
+            f"ncpost: {state / 'ncpost.db'}: cannot adopt: the header's COM={com} is beyond "
+            "this profile's law.com_limit 0.05; `ncpost state reset` starts from 0 (the "
+            "service drops the master without shift)"]
+        write_record(root / "inbox", f"{part:06d}.json", record_text(part, "9.4395"))
+        (held,) = wait_until(lambda: decisions(serve, part), what="the held decision")
+        assert held["action"] == "hold" and f"COM={com} " in job.read_text()  # not dropped
+        assert cli("state", "reset", "--state", state).returncode == 0
+        wait_until(lambda: program_header(job)[1] == 0, what="the reset's program")
