@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import errno
 import json
+import math
 import re
 import signal
 import sys
@@ -69,19 +71,22 @@ def replay(
     """Closed-loop replay of a law on an uncompensated series."""
     from ncpost.fsutil import atomic_write_text
     from ncpost.laws import make_law
-    from ncpost.profile import load_profile
+    from ncpost.profile import LAW_SETTINGS, load_profile, with_law_settings
+    from ncpost.sim.replay import check_gain
     from ncpost.sim.replay import replay as run_replay
     from ncpost.sim.series import load_series
 
     whole = load_profile(profile)
     name = feature or whole.features[0].name
     prof = whole.for_feature(name)  # the feature's desired, tolerance, law and axis factor
-    the_law = make_law(prof, law, parse_params(param))
+    params = parse_params(param)
+    prof = with_law_settings(prof, {k: params.pop(k) for k in LAW_SETTINGS if k in params})
+    the_law = make_law(prof, law, params)
     data = load_series(series, name)
     if queue is not None and queue < 0:
         raise BadInput("--queue must be >= 0", key="--queue")
     q = prof.process.queue if queue is None else queue
-    result = run_replay(data, the_law, gain=gain, queue=q, events=events)
+    result = run_replay(data, the_law, gain=check_gain(gain), queue=q, events=events)
     if output is not None:
         atomic_write_text(output, result.to_csv())
     if as_json:
@@ -292,15 +297,17 @@ def gauge_emulate(
 ) -> None:
     """Emulate the ND 28x counter; prints the device to connect to as its first line."""
     from ncpost.gauge.emulator import Emulator, parse_fault, series_readings
+    from ncpost.gauge.serialport import check_port
     from ncpost.profile import load_profile
     from ncpost.sim.series import load_series
 
     prof = load_profile(profile)
     values = series_readings(load_series(series))
-    if interval < 0:
-        raise BadInput("--interval must be >= 0", key="--interval")
-    if outage < 0:
-        raise BadInput("--outage must be >= 0", key="--outage")
+    for key, seconds in (("--interval", interval), ("--outage", outage)):
+        if not (math.isfinite(seconds) and seconds >= 0):  # nan would pass a plain `< 0`
+            raise BadInput(f"{key} must be a number of seconds >= 0 (got {seconds!r})", key=key)
+    if port is not None:
+        check_port(port)  # as the listener's: a bad URL is bad input, not a ValueError
     if every_stx and not on_request:
         raise BadInput("--every-stx answers STX: give --on-request too", key="--every-stx")
     faults: dict[int, list] = {}
@@ -335,6 +342,7 @@ def gauge_listen(
 ) -> None:
     """Read gauge records from a serial port into inbox record files, until SIGTERM/SIGINT."""
     from ncpost.gauge.listener import Listener
+    from ncpost.loop.config import folder_or_absent
     from ncpost.profile import load_profile, profile_relative
 
     prof = load_profile(profile)
@@ -356,6 +364,9 @@ def gauge_listen(
     if inbox is None:
         raise BadInput("no inbox: give --inbox or set service.inbox in the profile",
                        key="--inbox")
+    folder_or_absent(inbox, "inbox")
+    if state is not None:
+        folder_or_absent(state, "state")
     listener = Listener(prof, port, inbox, state_dir=state, log=_json_log)
     listener.run(_stop_on_signals())
 
@@ -652,8 +663,13 @@ def event(
     fields = {"event": kind, "at": datetime.now(UTC).isoformat()}
     fields |= {"part": part} if part is not None else {}
     fields |= {"feature": feature} if feature is not None else {}
-    # the same strict reading the service applies, so a bad event never reaches the inbox
-    checked = parse_event(json.dumps(fields), "ncpost event")
+    # the same strict reading the service applies, so a bad event never reaches the inbox;
+    # its error names the argument or option the value came from
+    try:
+        checked = parse_event(json.dumps(fields))
+    except BadInput as exc:
+        option = {"event": "KIND", "part": "--part", "feature": "--feature"}.get(exc.key or "")
+        raise BadInput(exc.problem, key=option or exc.key) from None
     typer.echo(write_event(inbox, checked))
 
 
@@ -674,9 +690,10 @@ def bench(
 
     from ncpost.profile import load_profile
     from ncpost.sim.bench import load_scenarios, run_bench, run_limits, table
+    from ncpost.sim.replay import check_gain
 
-    if gain is not None and (gain != gain or gain == 0 or abs(gain) == float("inf")):
-        raise BadInput("--gain must be a finite number other than 0", key="--gain")
+    if gain is not None:
+        check_gain(gain)
     prof = load_profile(profile)
     suite = load_scenarios(scenarios)
     results = run_bench(suite, prof, gain=gain, events=events)
@@ -881,13 +898,31 @@ def run(argv: list[str] | None = None) -> int:
         return 1
     except KeyboardInterrupt:
         return 130
+    except OSError as exc:
+        if exc.errno not in PATH_ERRNOS or not (exc.filename2 or exc.filename):
+            return _failed(exc)
+        # a path the user gave that cannot be one (a folder for a file, a file in a folder's
+        # place, no such folder): bad input, named; a rename names its destination second
+        where = exc.filename2 or exc.filename
+        print(f"ncpost: {BadInput(exc.strerror or str(exc), source=where).one_line()}",
+              file=sys.stderr)
+        return 2
     except Exception as exc:  # the last line of defence: one line, never a traceback wall
         if hasattr(exc, "show") and hasattr(exc, "exit_code"):  # click's usage errors
             exc.show()
             return exc.exit_code
-        print(printable(f"ncpost: error: {type(exc).__name__}: {exc}"), file=sys.stderr)
-        return 1
+        return _failed(exc)
     return code if isinstance(code, int) else 0  # what ctx.exit(n) / typer.Exit(n) asked for
+
+
+# errors of a path itself, which the user can fix (not a full disk, not an I/O error)
+PATH_ERRNOS = frozenset({errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.EEXIST, errno.EACCES,
+                         errno.EPERM, errno.EROFS, errno.ENAMETOOLONG, errno.ELOOP})
+
+
+def _failed(exc: Exception) -> int:
+    print(printable(f"ncpost: error: {type(exc).__name__}: {exc}"), file=sys.stderr)
+    return 1
 
 
 def main() -> None:
