@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+from dataclasses import asdict
 from typing import Any
 
 from ncpost.laws.base import ACTIONS, Decision, Law, Settings, dec
@@ -49,7 +50,16 @@ def law_from_state(state: dict[str, Any]) -> Law:
     return law
 
 
+def under_settings(state: dict[str, Any], settings: Settings) -> dict[str, Any]:
+    """A saved law state under the machine's settings of now: the target, tolerance, dead band,
+    limits and axis are facts of the machine and the part that an operator changes in the
+    profile on purpose (a lower com_limit must hold from the next start); what the law learned
+    and its own parameters stay as saved."""
+    return {**state, "settings": asdict(settings)}
+
+
 __all__ = [
     "ACTIONS", "LAWS", "Decision", "Law", "Param", "Settings", "check_law", "check_params", "dec",
     "law_class", "law_from_state", "make_law", "register", "settings_from_profile",
+    "under_settings",
 ]

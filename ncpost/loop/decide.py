@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 from decimal import Decimal
 from typing import Any
 
-from ncpost.laws import Decision, Law, dec, law_from_state
+from ncpost.laws import Decision, Law, Settings, dec, law_from_state
 from ncpost.loop.alarms import AlarmKind
 from ncpost.loop.events import Event, PartGap, ReadingNotApplied, ReadingRejected
 from ncpost.loop.history import History
@@ -101,10 +101,10 @@ class Gap:
 
 
 def event_program_row(last: DecisionRow, part: int, compensation: float,
-                      queue: int) -> DecisionRow:
+                      queue: int, s: Settings) -> DecisionRow:
     """The decision-like row of a program dropped for a process event before `part`: the
-    feature's newest final decision with the event's compensation, for the part it grinds."""
-    s = law_from_state(last.law_state).settings
+    feature's newest final decision with the event's compensation, for the part it grinds,
+    in X steps of the machine's settings `s`."""
     return replace(last, part=part - 1 - queue, compensation_next=compensation,
                    offset_next=s.offset_of(s.counts(compensation)))
 
@@ -282,7 +282,7 @@ class Decider:
         row = None
         if (last is not None and not history.holding()
                 and s.counts(outcome.compensation_next) != s.counts(running)):
-            row = event_program_row(last, part, outcome.compensation_next, queue)
+            row = event_program_row(last, part, outcome.compensation_next, queue, s)
         return EventPlan(part, law.state(), outcome.action, outcome.compensation_next,
                          outcome.reason, row)
 

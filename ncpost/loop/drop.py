@@ -21,7 +21,7 @@ from ncpost.errors import BadInput
 from ncpost.fsutil import atomic_writer
 from ncpost.gcode import ENCODING, ERRORS, header_comment, program_filename, rewrite_feature_lines
 from ncpost.gcode.engine import rewrite_pieces  # what rewrite_file streams: multi-line runs
-from ncpost.laws import dec
+from ncpost.laws import dec, settings_from_profile
 from ncpost.loop.alarms import AlarmKind, clear_alarms, raise_alarm
 from ncpost.loop.decide import event_program_row
 from ncpost.loop.events import DecisionMade, DropFailed, Event, ProgramDropped
@@ -65,7 +65,8 @@ def current_row(store: Store, profile: Profile, feature: str) -> DecisionRow | N
     if since is None:
         return last
     part, compensation = since
-    return event_program_row(last, part, compensation, profile.process.queue)
+    settings = settings_from_profile(profile.for_feature(feature))
+    return event_program_row(last, part, compensation, profile.process.queue, settings)
 
 
 def feature_program(profile: Profile, master: MasterCopy,

@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ncpost.laws import Law, law_from_state, make_law
+from ncpost.laws import Law, law_from_state, make_law, under_settings
 from ncpost.loop.alarms import AlarmKind, clear_alarms, raise_alarm, sync_alarm_files
 from ncpost.loop.archive import ARCHIVE, Archive
 from ncpost.loop.config import ServiceConfig
@@ -258,8 +258,9 @@ class Service:
         """The law of `feature` (default: the first) as committed (a failed transaction
         changes nothing)."""
         name = feature or self.features[0]
-        return committed_law_state(self.histories[name],
-                                   make_law(self.profile.for_feature(name)).state())
+        configured = make_law(self.profile.for_feature(name))
+        return under_settings(committed_law_state(self.histories[name], configured.state()),
+                              configured.settings)
 
     def law(self, feature: str | None = None) -> Law:
         """A fresh copy from the committed state."""
@@ -385,7 +386,10 @@ class Service:
 
     # --- start-up -----------------------------------------------------------------------------
     def _check_state(self) -> None:
-        """A program of ours in the job folder that this state does not explain: hold."""
+        """A program of ours in the job folder that this state does not explain: hold. A
+        compensation in force beyond the profile's com_limit (lowered since it was made):
+        a com_limit alarm, holding, before the next part is decided."""
+        self._check_com_limits()
         found = unexplained_program(self.config, self.store, self.fresh)
         if found is None:
             return
@@ -400,6 +404,20 @@ class Service:
             return list(raise_alarm(self.store, alarm))
 
         self.transaction(body)
+
+    def _check_com_limits(self) -> None:
+        alarms = []
+        for name in self.features:
+            law = self.law(name)
+            s = law.settings
+            if abs(s.counts(law.current)) > s.max_counts(s.com_limit):
+                decider = self.deciders[name]
+                alarms.append(decider.policy.alarm(
+                    AlarmKind.COM_LIMIT, f"the compensation in force {law.current:.6g} is "
+                    f"beyond law.com_limit {s.com_limit} of the profile: holding; `ncpost state "
+                    f"reset --state {self.config.state}` starts from 0", None, decider.feature))
+        if alarms:
+            self.transaction(lambda: [e for a in alarms for e in raise_alarm(self.store, a)])
 
     def close(self) -> None:
         self.store.close()

@@ -60,15 +60,29 @@ def unexplained_program(config: ServiceConfig, store: Store, fresh: str | None
 
 
 def note_config(store: Store, config: ServiceConfig, log: Callable[..., None]) -> None:
-    """The profile's law and queue at the first start; a later start with others says so."""
+    """The profile's law and queue at the first start; a later start with others says so.
+    Of the law, its name and parameters stay as the state has them (what it learned was
+    learned under them); the machine's settings (target, tolerance, limits, axis) are the
+    profile's of now (`under_settings`), and a change of them is logged too."""
     profile = config.profile
     wanted = {"law": make_law(profile).state(), "queue": profile.process.queue}
     with store.transaction():
         first = store.meta("config")
         if first is None:  # the profile's path too, for `ncpost report`
             store.set_meta("config", {**wanted, "profile": profile.source})
-    if (first is not None and store.latest_decision() is not None
-            and {k: first.get(k) for k in wanted} != wanted):
+    if first is None or store.latest_decision() is None:
+        return
+    before, now = first.get("law") or {}, wanted["law"]
+    if ({k: before.get(k) for k in ("law", "params")} != {k: now[k] for k in ("law", "params")}
+            or first.get("queue") != wanted["queue"]):
         log("config_changed", detail="the profile's law or queue differs from the one this "
             "state started with; continuing with the stored law state (use a new --state "
             "folder to start a new law)")
+    old = before.get("settings") or {}
+    changed = {k: (old.get(k), v) for k, v in now["settings"].items() if old.get(k) != v}
+    if changed:
+        what = ", ".join(f"{k} {a} -> {b}" for k, (a, b) in sorted(changed.items()))
+        log("config_changed", detail=f"the profile's settings differ from the first start's "
+            f"({what}): the profile's are used from now on, what the law learned is kept")
+        with store.transaction():
+            store.set_meta("config", {**first, "law": {**before, "settings": now["settings"]}})
