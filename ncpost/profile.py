@@ -167,6 +167,29 @@ class Gauge(_Section):
     # While the port is away or the counter gives no reading: first wait, doubled up to the max.
     backoff_initial: float = Field(0.5, gt=0)
     backoff_max: float = Field(30.0, gt=0)
+    # The series characters (a line's column 15) whose value is the part's size: A (actual)
+    # and blank (a single measurement); S (a series' minimum) or G (its maximum) where the
+    # counter is set to send that as the size. A line of another series is no size: rejected
+    # as implausible, never learned from.
+    series: str = Field("A ", validate_default=True)
+
+    @field_validator("series")
+    @classmethod
+    def _size_series(cls, chars: str) -> str:
+        from ncpost.gauge.records import SERIES_CHARS
+
+        if not chars:
+            raise ValueError('name at least one series character: "A" (actual), " " (single), '
+                             '"S" (min) or "G" (max)')
+        if "D" in chars:
+            raise ValueError("D is the difference of a series (its max - min), never a part's "
+                             "size")
+        unknown = sorted({c for c in chars if c not in SERIES_CHARS})
+        if unknown:
+            raise ValueError(f"{''.join(unknown)!r} is no series character (A, S, G or blank)")
+        if len(set(chars)) != len(chars):
+            raise ValueError("a series character is named twice")
+        return chars
 
     @field_validator("protocol")
     @classmethod

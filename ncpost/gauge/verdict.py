@@ -11,6 +11,8 @@ from ncpost.gauge.records import RecordError
 from ncpost.profile import Profile
 
 FAULT = "fault: the counter sent a '?' fault record"
+SERIES_NAMES = {"A": "actual", " ": "single", "S": "the series' minimum",
+                "G": "the series' maximum", "D": "the series' max - min"}
 
 
 @dataclass(frozen=True)
@@ -37,6 +39,12 @@ def judge(frame: bytes, protocol: GaugeProtocol, profile: Profile) -> Verdict:
         return Verdict(reading.raw, None, FAULT, final=False)
     unit = profile.process.unit
     value = reading.value_in(unit)
+    if reading.series not in profile.gauge.series:
+        # the counter in series mode: a minimum, a maximum or a spread is not what the
+        # profile takes for the size; asked again it would send the same kind of line
+        why = (f"implausible: a series '{reading.series}' line ({SERIES_NAMES[reading.series]}) "
+               f"is not taken as the part's size (gauge.series = {profile.gauge.series!r})")
+        return Verdict(reading.raw, value, why, final=True)
     return Verdict(reading.raw, value, implausible(value, unit, profile), final=True)
 
 
