@@ -17,6 +17,7 @@ from typing import Any
 
 from ncpost.errors import BadInput
 from ncpost.fsutil import atomic_write_text
+from ncpost.names import FEATURE_NAME, FEATURE_RULE
 
 
 class EventKind(StrEnum):
@@ -34,7 +35,6 @@ KINDS = tuple(kind.value for kind in EventKind)
 # "part" may be left out: the event then came before the next part the service has not decided.
 MAX_RECORD_CHARS = 4096  # an event record is one short line; anything bigger is not one
 MAX_PART = 10**9 - 1
-FEATURE = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}$")
 _KEYS = ("event", "part", "at", "feature")
 EVENT_KEY = re.compile(rb'"event"\s*:')  # the key, not a value (a gauge named "event")
 
@@ -107,8 +107,9 @@ def parse_event(text: str, source: str | Path = "<event>") -> ProcessEvent:
         raise BadInput(f"{part!r} is not a part number 1..{MAX_PART}", source=source,
                        key="part")
     feature = data.get("feature")
-    if feature is not None and (not isinstance(feature, str) or not FEATURE.match(feature)):
-        raise BadInput(f"{feature!r} is not a feature name (letters, digits, _ . -, at most 64)",
+    if feature is not None and (not isinstance(feature, str)
+                                or not FEATURE_NAME.fullmatch(feature)):
+        raise BadInput(f"{feature!r} is not a feature name ({FEATURE_RULE})",
                        source=source, key="feature")
     return ProcessEvent(EventKind(kind), _moment(data["at"], source), part, feature)
 

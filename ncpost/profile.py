@@ -24,6 +24,7 @@ from pydantic import (
 from ncpost.errors import BadInput
 from ncpost.laws.registry import check_law
 from ncpost.loop.alarms import AlarmKind
+from ncpost.names import FEATURE_NAME, FEATURE_RULE
 from ncpost.outputs import OutputConfig, OutputKind, ProgramOutput, load_output
 
 
@@ -39,7 +40,6 @@ def shipped_folder(name: str) -> Path:
 PROFILE_DIR = shipped_folder("machine_profiles")
 DEFAULT_PROFILE_NAME = "paper_insert_grinder"
 MAIN_FEATURE = "main"  # the one feature of a profile without [[feature]] tables
-FEATURE_NAME = r"^[A-Za-z0-9_-]{1,32}$"
 
 
 class _Section(BaseModel):
@@ -354,8 +354,7 @@ class FeatureTable(_Section):
     @classmethod
     def _name(cls, name: str) -> str:
         if not re.fullmatch(FEATURE_NAME, name):
-            raise ValueError("a feature name is letters, digits, '_' or '-', at most 32 "
-                             "characters")
+            raise ValueError(f"a feature name is {FEATURE_RULE}")
         return name
 
     @field_validator("axis_per_dimension")

@@ -16,6 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from ncpost.errors import BadInput
+from ncpost.names import FEATURE_NAME
 from ncpost.numbers import dec
 
 STX = b"\x02"  # asks the counter for one line
@@ -292,7 +293,6 @@ MAX_PART = 999_999_999  # nine digits: a part a second for 31 years
 MAX_DIMENSION = Decimal(10_000)  # mm (or inch): no part on a grinder is larger
 MAX_NUMBER_CHARS = 40  # a number's text in the JSON (a 5000-digit number is not a reading)
 MAX_TEXT = {"unit": 8, "gauge": 256, "measured_at": 64, "raw": 1024, "rejected": 1024}
-FEATURE_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}")  # as a profile's [[feature]] name
 
 
 class RecordFileError(BadInput):

@@ -23,7 +23,7 @@ from ncpost.errors import BadInput
 from ncpost.fsutil import atomic_write_chunks
 from ncpost.gcode.base import dialect_names, handler_class, load_dialect
 from ncpost.gcode.engine import BOM, Rewriter, rewrite_pieces, split_eol
-from ncpost.gcode.sections import FEATURE_NAME
+from ncpost.names import FEATURE_NAME
 
 if TYPE_CHECKING:
     from ncpost.profile import Profile

@@ -16,10 +16,10 @@ from collections.abc import Mapping
 from decimal import Decimal
 
 from ncpost.errors import BadInput
+from ncpost.names import FEATURE_NAME
 
 MENTION = re.compile(r"NCPOST[ \t]+(?:FEATURE=|END\b)", re.ASCII)  # a line that must be a marker
 _INNER = re.compile(r"NCPOST (?:FEATURE=(?P<name>[A-Za-z0-9_-]{1,32})|END)", re.ASCII)
-FEATURE_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}", re.ASCII)
 
 
 def _comment_line(form: str) -> re.Pattern[str]:

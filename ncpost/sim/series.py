@@ -13,12 +13,12 @@ from __future__ import annotations
 
 import csv
 import math
-import re
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ncpost.errors import BadInput
+from ncpost.names import FEATURE_NAME
 from ncpost.process_events import KINDS, EventKind
 
 
@@ -57,8 +57,6 @@ def _number(text: str, column: str, source: str, line: int) -> float:
                        line=line)
     return value
 
-
-FEATURE_NAME = re.compile(r"[A-Za-z0-9_-]{1,32}")
 
 
 COLUMNS = ("part", "feature", "dimension", "gauge_error", "event", "noise_free")
