@@ -116,6 +116,7 @@ class Listener:
         self._running = False
         self._stats: Counter[str] = Counter()
         self.connected = threading.Event()  # set while the port is open
+        self._trouble: str | None = None  # why the port is away now (None: open, or not tried)
         self._buffer = self._protocol.splitter()
         self._frames: deque[bytes] = deque()
         self._last_byte = 0.0
@@ -157,6 +158,12 @@ class Listener:
         after the last one its store holds, so a lost or older gauge-state.json cannot make the
         count go back (the service would refuse every such part as already seen)."""
         self._counter.floor = part
+
+    def link_trouble(self) -> str | None:
+        """Why the port is away now (cannot be opened, or lost), None while it is open: for
+        the service's `gauge_link` alarm. Read from another thread: one attribute, swapped
+        whole."""
+        return self._trouble
 
     def request_remeasure(self, part: int, timeout: float,
                           feature: str | None = None) -> Path | None:
@@ -236,6 +243,7 @@ class Listener:
                     self._serve(port, stop)
                 except PORT_ERRORS as exc:
                     self._count("port_lost")
+                    self._trouble = f"{self.port} was lost: {exc}"
                     self._emit("gauge.port_lost", port=self.port, error=str(exc),
                                retry_in=self._delay)
                 finally:
@@ -276,6 +284,7 @@ class Listener:
             try:
                 port = self._open_port()
             except PORT_ERRORS as exc:
+                self._trouble = f"{self.port} cannot be opened: {exc}"
                 if not told:
                     self._emit("gauge.port_unavailable", port=self.port, error=str(exc),
                                retry_in=self._delay)
@@ -291,6 +300,7 @@ class Listener:
             if self._trigger is not None:
                 self._trigger.connected()
             self.connected.set()
+            self._trouble = None
             self._emit("gauge.connected", port=self.port, mode=self._gauge.mode,
                        **({} if self._trigger is None else {"trigger": self._gauge.trigger}))
             return port

@@ -38,6 +38,7 @@ class AlarmKind(StrEnum):
     PART_JUMP = "part_jump"
     STATE_MISMATCH = "state_mismatch"
     PLANT_LINK = "plant_link"
+    GAUGE_LINK = "gauge_link"
     # the linuxcnc output (ncpost.outputs.sinks)
     CONTROL_UNAVAILABLE = "control_unavailable"
     CONTROL_BUSY = "control_busy"
@@ -74,6 +75,8 @@ KINDS: dict[AlarmKind, str] = {
                               "adopt` or `ncpost state reset`",
     AlarmKind.PLANT_LINK: "the MQTT broker cannot be reached: messages wait in the state; "
                           "compensation goes on",
+    AlarmKind.GAUGE_LINK: "the gauge port cannot be opened or was lost (serve --port): no "
+                          "readings come until it is back (the listener retries)",
     AlarmKind.CONTROL_UNAVAILABLE: "the control (LinuxCNC) cannot be reached: the tool offset "
                                    "is written once it is back (retried with backoff)",
     AlarmKind.CONTROL_BUSY: "the control's interpreter stayed busy for the output's "

@@ -49,7 +49,8 @@ class SignalRelay:
 
 
 def open_service(config: ServiceConfig, log: EventLog, remeasure: Remeasurer | None,
-                 stop: threading.Event, outputs: Sequence[Sink] = ()) -> Service | None:
+                 stop: threading.Event, outputs: Sequence[Sink] = (),
+                 gauge_link: Callable[[], str | None] | None = None) -> Service | None:
     """The service on its state folder; one that takes no write yet (its disk full at start)
     is waited for with backoff and a `state_unwritable` line, not an exit 1 that a supervisor
     restarts into the same full disk. None if stopped meanwhile."""
@@ -57,7 +58,7 @@ def open_service(config: ServiceConfig, log: EventLog, remeasure: Remeasurer | N
     backoff, since = svc.drop_retry_min, now()
     while True:
         try:
-            return Service(config, log, remeasure, outputs=outputs)
+            return Service(config, log, remeasure, outputs=outputs, gauge_link=gauge_link)
         except Exception as exc:
             why = state_trouble(exc)
             if why is None:
@@ -98,7 +99,8 @@ def run_service(config: ServiceConfig, log: EventLog | None = None,
             remeasure = listener.request_remeasure
             thread = threading.Thread(target=listener.run, args=(listener_stop,),
                                       name="gauge-listener", daemon=True)
-        service = open_service(config, log, remeasure, stop, outputs)
+        service = open_service(config, log, remeasure, stop, outputs,
+                               listener.link_trouble if config.port else None)
         if service is None:
             return  # stopped while waiting for the state folder
         service_box.append(service)

@@ -57,14 +57,22 @@ def default_sinks(log: EventLog) -> list[Sink]:
     return [AlarmFileSink(), LogSink(log)]
 
 
+# seconds the gauge port may be away before it is a gauge_link alarm
+GAUGE_LINK_GRACE = 2.0
+
 class Service:
     """Single-threaded decisions; the watcher and the gauge listener run in their own threads."""
 
     def __init__(self, config: ServiceConfig, log: EventLog,
                  remeasure: Remeasurer | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 outputs: Sequence[Sink] = ()) -> None:
+                 outputs: Sequence[Sink] = (),
+                 gauge_link: Callable[[], str | None] | None = None) -> None:
         self.config = config
+        # the listener's port trouble (serve --port): a gauge_link alarm while it lasts
+        self.gauge_link = gauge_link
+        self._gauge_down: bool | None = None  # as last seen; None: not looked yet
+        self._gauge_trouble_since: float | None = None  # by `clock`
         self.clock = clock  # for every retry: the state folder's, the sinks', the drop's
         self.profile = config.profile
         self.log = log
@@ -122,6 +130,7 @@ class Service:
             first = True
             while not stop.is_set():
                 guarded(self.process_ready, stop)
+                guarded(self._check_gauge_link)
                 if first and self.guard.blocked is None:  # a re-measure pending at the start
                     first = not guarded(self._settle_pending, ask=True)
                 if self.guard.blocked is None:
@@ -404,6 +413,29 @@ class Service:
             return list(raise_alarm(self.store, alarm))
 
         self.transaction(body)
+
+    def _check_gauge_link(self) -> None:
+        """A `gauge_link` alarm while the listener cannot open its port or has lost it (it
+        retries by itself); cleared once it is open again, and one standing from before when
+        this service has no port to listen to."""
+        trouble = self.gauge_link() if self.gauge_link is not None else None
+        if trouble is None:
+            self._gauge_trouble_since = None
+            if self._gauge_down is not False:
+                self.transaction(lambda: clear_alarms(self.store, [AlarmKind.GAUGE_LINK]))
+                self._gauge_down = False
+            return
+        if self._gauge_trouble_since is None:
+            self._gauge_trouble_since = self.clock()
+        # a port that is not there yet for a moment (the gauge's link made just after serve
+        # started, an adapter re-plugged) is no alarm; one that stays away is
+        if self._gauge_down or self.clock() - self._gauge_trouble_since < GAUGE_LINK_GRACE:
+            return
+        alarm = self.decider.policy.alarm(
+            AlarmKind.GAUGE_LINK, f"gauge port {trouble}: no readings come until it is back "
+            "(retried)", None)
+        self.transaction(lambda: list(raise_alarm(self.store, alarm)))
+        self._gauge_down = True
 
     def _check_com_limits(self) -> None:
         alarms = []

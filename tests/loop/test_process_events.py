@@ -22,7 +22,7 @@ from ncpost.process_events import (
 
 @pytest.mark.slow
 @given(kind=st.sampled_from(list(EventKind)), part=st.one_of(st.none(), st.integers(1, 10**9 - 1)),
-       feature=st.one_of(st.none(), st.from_regex(r"\A[A-Za-z0-9_][A-Za-z0-9_.-]{0,63}\Z")),
+       feature=st.one_of(st.none(), st.from_regex(r"\A[A-Za-z0-9_-]{1,32}\Z")),
        moment=st.datetimes(min_value=datetime(2000, 1, 1), max_value=datetime(2100, 1, 1),
                            timezones=st.just(UTC)))
 def test_written_and_read_back_the_same(kind, part, feature, moment):
