@@ -85,3 +85,13 @@ def test_walkthrough_runs_as_written(page: str, tmp_path: Path) -> None:
         assert matches(expected, actual), (
             f"{page}: `{command}` printed\n" + "\n".join(actual)
             + "\nbut the page shows\n" + "\n".join(expected))
+
+
+def test_the_interface_page_names_every_alarm_kind() -> None:
+    """The list of alarm kinds in docs/interface.md is the closed set the service raises."""
+    from ncpost.loop.alarms import AlarmKind
+
+    text = (ROOT / "docs" / "interface.md").read_text(encoding="utf-8")
+    start = text.index("`kind` is\none of ")
+    listed = set(re.findall(r"`([a-z_]+)`", text[start:text.index("service.hold_on", start)]))
+    assert {kind.value for kind in AlarmKind} <= listed
