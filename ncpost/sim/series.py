@@ -18,6 +18,7 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 
 from ncpost.errors import BadInput
+from ncpost.fsutil import atomic_writer
 from ncpost.names import FEATURE_NAME
 from ncpost.process_events import KINDS, EventKind
 
@@ -205,7 +206,7 @@ def load_feature_series(path: str | Path) -> dict[str, Series]:
 
 
 def write_series(path: str | Path, series: Series) -> None:
-    with open(path, "w", newline="", encoding="utf-8") as handle:
+    with atomic_writer(path, mode="w") as handle:  # never a partial series on a full disk
         writer = csv.writer(handle, lineterminator="\n")
         with_error = any(series.gauge_error)
         with_events = any(series.events)
@@ -231,7 +232,7 @@ def write_feature_series(path: str | Path, series: Mapping[str, Series]) -> None
     used += ["event"] if any(any(s.events) for s in series.values()) else []
     with_truth = all(s.noise_free is not None for s in series.values())
     used += ["noise_free"] if with_truth else []
-    with open(path, "w", newline="", encoding="utf-8") as handle:
+    with atomic_writer(path, mode="w") as handle:  # never a partial series on a full disk
         writer = csv.writer(handle, lineterminator="\n")
         writer.writerow(["part", "feature", *used])
         first = next(iter(series.values()))

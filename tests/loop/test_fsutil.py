@@ -1,11 +1,12 @@
 """Atomic writes: readable by the control, never partial, the old file kept on failure."""
 
+import errno
 import os
 import stat
 
 import pytest
 
-from ncpost.fsutil import atomic_write_chunks, atomic_write_text
+from ncpost.fsutil import atomic_write_chunks, atomic_write_text, atomic_writer
 
 
 def test_new_file_gets_a_normal_mode_not_mkstemps_0600(tmp_path):
@@ -38,3 +39,16 @@ def test_failure_mid_stream_leaves_the_old_file_and_no_temp(tmp_path):
         atomic_write_chunks(target, chunks())
     assert target.read_text() == "good program"
     assert [p.name for p in tmp_path.iterdir()] == ["O1234.nc"]
+
+
+@pytest.mark.parametrize("error", [errno.ENOSPC, errno.EIO, errno.EDQUOT])
+def test_a_write_that_fails_names_the_file_it_was_for(tmp_path, error) -> None:
+    """A full disk's write() says `[Errno 28] No space left on device` with no file; the
+    message on exit (`ncpost export -o`, `report`, `demo --chart`) names the target."""
+    target = tmp_path / "chart.png"
+    with pytest.raises(OSError) as caught, atomic_writer(target) as handle:
+        handle.write(b"half")
+        raise OSError(error, os.strerror(error))
+    assert caught.value.errno == error and caught.value.filename == str(target)
+    assert str(target) in str(caught.value)
+    assert list(tmp_path.iterdir()) == []  # nothing left behind
