@@ -24,6 +24,7 @@ from pydantic import (
 from ncpost.errors import BadInput
 from ncpost.laws.registry import check_law
 from ncpost.loop.alarms import AlarmKind
+from ncpost.names import FEATURE_NAME, FEATURE_RULE
 from ncpost.outputs import OutputConfig, OutputKind, ProgramOutput, load_output
 
 
@@ -39,7 +40,6 @@ def shipped_folder(name: str) -> Path:
 PROFILE_DIR = shipped_folder("machine_profiles")
 DEFAULT_PROFILE_NAME = "paper_insert_grinder"
 MAIN_FEATURE = "main"  # the one feature of a profile without [[feature]] tables
-FEATURE_NAME = r"^[A-Za-z0-9_-]{1,32}$"
 
 
 class _Section(BaseModel):
@@ -167,6 +167,29 @@ class Gauge(_Section):
     # While the port is away or the counter gives no reading: first wait, doubled up to the max.
     backoff_initial: float = Field(0.5, gt=0)
     backoff_max: float = Field(30.0, gt=0)
+    # The series characters (a line's column 15) whose value is the part's size: A (actual)
+    # and blank (a single measurement); S (a series' minimum) or G (its maximum) where the
+    # counter is set to send that as the size. A line of another series is no size: rejected
+    # as implausible, never learned from.
+    series: str = Field("A ", validate_default=True)
+
+    @field_validator("series")
+    @classmethod
+    def _size_series(cls, chars: str) -> str:
+        from ncpost.gauge.records import SERIES_CHARS
+
+        if not chars:
+            raise ValueError('name at least one series character: "A" (actual), " " (single), '
+                             '"S" (min) or "G" (max)')
+        if "D" in chars:
+            raise ValueError("D is the difference of a series (its max - min), never a part's "
+                             "size")
+        unknown = sorted({c for c in chars if c not in SERIES_CHARS})
+        if unknown:
+            raise ValueError(f"{''.join(unknown)!r} is no series character (A, S, G or blank)")
+        if len(set(chars)) != len(chars):
+            raise ValueError("a series character is named twice")
+        return chars
 
     @field_validator("protocol")
     @classmethod
@@ -331,8 +354,7 @@ class FeatureTable(_Section):
     @classmethod
     def _name(cls, name: str) -> str:
         if not re.fullmatch(FEATURE_NAME, name):
-            raise ValueError("a feature name is letters, digits, '_' or '-', at most 32 "
-                             "characters")
+            raise ValueError(f"a feature name is {FEATURE_RULE}")
         return name
 
     @field_validator("axis_per_dimension")

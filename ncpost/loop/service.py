@@ -26,7 +26,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
-from ncpost.laws import Law, law_from_state, make_law
+from ncpost.laws import Law, law_from_state, make_law, under_settings
 from ncpost.loop.alarms import AlarmKind, clear_alarms, raise_alarm, sync_alarm_files
 from ncpost.loop.archive import ARCHIVE, Archive
 from ncpost.loop.config import ServiceConfig
@@ -57,14 +57,22 @@ def default_sinks(log: EventLog) -> list[Sink]:
     return [AlarmFileSink(), LogSink(log)]
 
 
+# seconds the gauge port may be away before it is a gauge_link alarm
+GAUGE_LINK_GRACE = 2.0
+
 class Service:
     """Single-threaded decisions; the watcher and the gauge listener run in their own threads."""
 
     def __init__(self, config: ServiceConfig, log: EventLog,
                  remeasure: Remeasurer | None = None,
                  clock: Callable[[], float] = time.monotonic,
-                 outputs: Sequence[Sink] = ()) -> None:
+                 outputs: Sequence[Sink] = (),
+                 gauge_link: Callable[[], str | None] | None = None) -> None:
         self.config = config
+        # the listener's port trouble (serve --port): a gauge_link alarm while it lasts
+        self.gauge_link = gauge_link
+        self._gauge_down: bool | None = None  # as last seen; None: not looked yet
+        self._gauge_trouble_since: float | None = None  # by `clock`
         self.clock = clock  # for every retry: the state folder's, the sinks', the drop's
         self.profile = config.profile
         self.log = log
@@ -124,6 +132,7 @@ class Service:
             while not stop.is_set():
                 guarded(self._watch_inbox)
                 guarded(self.process_ready, stop)
+                guarded(self._check_gauge_link)
                 if first and self.guard.blocked is None:  # a re-measure pending at the start
                     first = not guarded(self._settle_pending, ask=True)
                 if self.guard.blocked is None:
@@ -260,8 +269,9 @@ class Service:
         """The law of `feature` (default: the first) as committed (a failed transaction
         changes nothing)."""
         name = feature or self.features[0]
-        return committed_law_state(self.histories[name],
-                                   make_law(self.profile.for_feature(name)).state())
+        configured = make_law(self.profile.for_feature(name))
+        return under_settings(committed_law_state(self.histories[name], configured.state()),
+                              configured.settings)
 
     def law(self, feature: str | None = None) -> Law:
         """A fresh copy from the committed state."""
@@ -411,7 +421,10 @@ class Service:
 
     # --- start-up -----------------------------------------------------------------------------
     def _check_state(self) -> None:
-        """A program of ours in the job folder that this state does not explain: hold."""
+        """A program of ours in the job folder that this state does not explain: hold. A
+        compensation in force beyond the profile's com_limit (lowered since it was made):
+        a com_limit alarm, holding, before the next part is decided."""
+        self._check_com_limits()
         found = unexplained_program(self.config, self.store, self.fresh)
         if found is None:
             return
@@ -426,6 +439,43 @@ class Service:
             return list(raise_alarm(self.store, alarm))
 
         self.transaction(body)
+
+    def _check_gauge_link(self) -> None:
+        """A `gauge_link` alarm while the listener cannot open its port or has lost it (it
+        retries by itself); cleared once it is open again, and one standing from before when
+        this service has no port to listen to."""
+        trouble = self.gauge_link() if self.gauge_link is not None else None
+        if trouble is None:
+            self._gauge_trouble_since = None
+            if self._gauge_down is not False:
+                self.transaction(lambda: clear_alarms(self.store, [AlarmKind.GAUGE_LINK]))
+                self._gauge_down = False
+            return
+        if self._gauge_trouble_since is None:
+            self._gauge_trouble_since = self.clock()
+        # a port that is not there yet for a moment (the gauge's link made just after serve
+        # started, an adapter re-plugged) is no alarm; one that stays away is
+        if self._gauge_down or self.clock() - self._gauge_trouble_since < GAUGE_LINK_GRACE:
+            return
+        alarm = self.decider.policy.alarm(
+            AlarmKind.GAUGE_LINK, f"gauge port {trouble}: no readings come until it is back "
+            "(retried)", None)
+        self.transaction(lambda: list(raise_alarm(self.store, alarm)))
+        self._gauge_down = True
+
+    def _check_com_limits(self) -> None:
+        alarms = []
+        for name in self.features:
+            law = self.law(name)
+            s = law.settings
+            if abs(s.counts(law.current)) > s.max_counts(s.com_limit):
+                decider = self.deciders[name]
+                alarms.append(decider.policy.alarm(
+                    AlarmKind.COM_LIMIT, f"the compensation in force {law.current:.6g} is "
+                    f"beyond law.com_limit {s.com_limit} of the profile: holding; `ncpost state "
+                    f"reset --state {self.config.state}` starts from 0", None, decider.feature))
+        if alarms:
+            self.transaction(lambda: [e for a in alarms for e in raise_alarm(self.store, a)])
 
     def close(self) -> None:
         self.store.close()
