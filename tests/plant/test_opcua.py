@@ -79,6 +79,12 @@ async def client_session(url: str, root, serve: Serve) -> dict:
                     break
                 await asyncio.sleep(0.05)
         found["parts_seen"] = changes.values
+        # the server's look that showed part 3 may have come between its decision and the
+        # record of its drop (the program name comes with the drop): wait for the next look
+        for _ in range(200):
+            if await node("Features.main.Correction.ProgramName").read_value():
+                break
+            await asyncio.sleep(0.05)
         found["main"] = {name: await node(f"Features.main.{name}").read_value() for name in (
             "LastPart", "Measured", "Compensation", "Offset", "Law", "InTolerance", "Action",
             "Nominal", "LowerLimit", "UpperLimit")}
