@@ -31,7 +31,11 @@ MM_PER_INCH = Decimal("25.4")
 Unit = Literal["mm", "inch"]
 UNIT_CHARS: dict[str, Unit | None] = {" ": "mm", '"': "inch", "?": None}
 STATUS_CHARS = "<>= "  # below, above, within the counter's sorting limits; blank: none
-SERIES_CHARS = "SAGD "  # min, actual, max, difference; blank: single measurement
+# The series character (column 15) and what a line of it holds: one declaration for the
+# grammar and for the messages that name it
+SERIES_NAMES = {"S": "the series' minimum", "A": "actual", "G": "the series' maximum",
+                "D": "the series' max - min", " ": "single"}
+SERIES_CHARS = "".join(SERIES_NAMES)  # "SAGD "
 ErrorKind = Literal["unterminated", "overlong", "short", "non-ascii", "garbled"]
 
 _VALUE = re.compile(r" *[0-9]+(\.[0-9]+)?")

@@ -7,12 +7,10 @@ from decimal import Decimal
 
 from ncpost.gauge.plausibility import implausible
 from ncpost.gauge.protocols import GaugeProtocol
-from ncpost.gauge.records import RecordError
+from ncpost.gauge.records import SERIES_NAMES, RecordError
 from ncpost.profile import Profile
 
 FAULT = "fault: the counter sent a '?' fault record"
-SERIES_NAMES = {"A": "actual", " ": "single", "S": "the series' minimum",
-                "G": "the series' maximum", "D": "the series' max - min"}
 
 
 @dataclass(frozen=True)
