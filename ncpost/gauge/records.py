@@ -16,7 +16,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from ncpost.errors import BadInput
-from ncpost.names import FEATURE_NAME
+from ncpost.names import FEATURE_NAME, FEATURE_RULE
 from ncpost.numbers import dec
 
 STX = b"\x02"  # asks the counter for one line
@@ -399,8 +399,7 @@ def _feature(value: Any) -> str | None:
     if not isinstance(value, str):
         raise ValueError("must be a string")
     if not FEATURE_NAME.fullmatch(value):
-        raise ValueError(f"{value[:40]!r} is not a feature name (letters, digits, '_' or '-', "
-                         "at most 32)")
+        raise ValueError(f"{value[:40]!r} is not a feature name ({FEATURE_RULE})")
     return value
 
 

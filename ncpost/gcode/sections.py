@@ -16,7 +16,7 @@ from collections.abc import Mapping
 from decimal import Decimal
 
 from ncpost.errors import BadInput
-from ncpost.names import FEATURE_NAME
+from ncpost.names import FEATURE_NAME, FEATURE_RULE
 
 MENTION = re.compile(r"NCPOST[ \t]+(?:FEATURE=|END\b)", re.ASCII)  # a line that must be a marker
 _INNER = re.compile(r"NCPOST (?:FEATURE=(?P<name>[A-Za-z0-9_-]{1,32})|END)", re.ASCII)
@@ -36,7 +36,7 @@ class Sections:
                  source: str) -> None:
         for name in offsets:
             if not FEATURE_NAME.fullmatch(name):
-                raise BadInput(f"feature name {name!r}: letters, digits, '_' or '-', at most 32",
+                raise BadInput(f"feature name {name!r}: {FEATURE_RULE}",
                                key="feature")
         self.offsets = dict(offsets)
         self.source = source

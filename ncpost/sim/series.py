@@ -19,7 +19,7 @@ from pathlib import Path
 
 from ncpost.errors import BadInput
 from ncpost.fsutil import atomic_writer
-from ncpost.names import FEATURE_NAME
+from ncpost.names import FEATURE_NAME, FEATURE_RULE
 from ncpost.process_events import KINDS, EventKind
 
 
@@ -108,8 +108,8 @@ def series_features(text: str, source: str = "<series>") -> tuple[str, ...]:
             continue
         name = row[column].strip() if column < len(row) else ""
         if not FEATURE_NAME.fullmatch(name):
-            raise BadInput(f"column 'feature': {name!r} is not a feature name (letters, "
-                           "digits, '_' or '-', at most 32)", source=source, line=line_no)
+            raise BadInput(f"column 'feature': {name!r} is not a feature name ({FEATURE_RULE})",
+                           source=source, line=line_no)
         names.setdefault(name)
     return tuple(names)
 
