@@ -51,6 +51,10 @@ class Settings:
         steps = dec(limit) * abs(dec(self.axis_per_dimension)) / dec(self.resolution)
         return int(steps.to_integral_value(rounding="ROUND_FLOOR"))
 
+    def beyond_com_limit(self, counts: int) -> bool:
+        """A program of `counts` X steps would pass com_limit (the machine's absolute bound)."""
+        return abs(counts) > self.max_counts(self.com_limit)
+
 
 @dataclass(frozen=True)
 class EventOutcome:
@@ -190,7 +194,7 @@ class Law:
             counts = running_counts + (step if counts > running_counts else -step)
             action = "limit"
             reason = f"{reason}; change limited to c_max {s.c_max}"
-        if abs(counts) > s.max_counts(s.com_limit):
+        if s.beyond_com_limit(counts):
             return ("alarm", running_counts,
                     f"compensation would pass com_limit {s.com_limit}; holding")
         return action, counts, reason

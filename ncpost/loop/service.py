@@ -468,7 +468,7 @@ class Service:
         for name in self.features:
             law = self.law(name)
             s = law.settings
-            if abs(s.counts(law.current)) > s.max_counts(s.com_limit):
+            if s.beyond_com_limit(s.counts(law.current)):
                 decider = self.deciders[name]
                 alarms.append(decider.policy.alarm(
                     AlarmKind.COM_LIMIT, f"the compensation in force {law.current:.6g} is "
